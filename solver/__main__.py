@@ -1,0 +1,53 @@
+"""``python -m solver run|mmax``: the scenario runner and the m_max cache (SCENARIO.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from solver.errors import CobotError
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m solver", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+    run_parser = commands.add_parser("run", help="run a scenario offline and write its result")
+    run_parser.add_argument("scenario", help="scenario JSON file, a shipped scenario's name, or - for stdin")
+    run_parser.add_argument("--out", required=True, type=Path, help="result JSON file")
+    run_parser.add_argument("--plot", type=Path, help="figure (PNG) of the run")
+    mmax_parser = commands.add_parser("mmax", help="recompute the cached m_max of built-in robots")
+    mmax_parser.add_argument("robots", nargs="*", help="robot names (default: all built-in)")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        from solver.robots import BUILT_IN, write_m_max
+
+        print(json.dumps(write_m_max(args.robots or list(BUILT_IN)), indent=2))
+        return 0
+    except CobotError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
+    from solver import runner, scenario
+
+    loaded = scenario.read(args.scenario)
+    result = runner.run(loaded)
+    args.out.write_text(json.dumps(result))
+    if args.plot:
+        runner.plot(result, args.plot)
+    s = result["summary"]
+    print(
+        f"{result['scenario']}: {len(result['t']) - 1} periods, mean m/m_max {s['mean_manipulability_normalized']:.3f}, "
+        f"max error {s['max_position_error'] * 1e3:.2f} mm, {s['fallbacks']} fallbacks, "
+        f"median period {s['median_solve_time_us']:.0f} us"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Offline runs of a scenario and their result files (SCENARIO.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from solver.controller import Controller
+from solver.geometry import Obstacle, closest_gaze_point
+from solver.kinematics import KinematicState
+from solver.scenario import Scenario
+from solver.terms import Human, Period
+from solver.terms.obstacles import robot_pairs
+from solver.trajectory import trajectory_from_spec
+
+
+@dataclass
+class Metrics:
+    """What a result reports about one configuration, recomputed from q alone."""
+
+    ee_position: np.ndarray
+    manipulability: float
+    gaze_distance: float | None
+    min_obstacle_distance: float | None
+
+
+def measure(state: KinematicState, obstacles: list[Obstacle], human: Human | None, model: str) -> Metrics:
+    """The metrics of SCENARIO.md's result at one configuration."""
+    gaze = closest_gaze_point(state.p_ee, human.eye, human.gaze, model).distance if human else None
+    pairs = robot_pairs(state, obstacles, np.inf) if obstacles else None
+    return Metrics(state.p_ee.copy(), state.m, gaze, float(pairs.distance.min()) if pairs else None)
+
+
+def human_of(scenario: Scenario) -> Human | None:
+    h = scenario.data["human"]
+    return Human(np.array(h["eye"]), np.array(h["gaze"])) if "eye" in h else None
+
+
+def run(scenario: Scenario) -> dict[str, Any]:
+    """Runs ``scenario`` offline and returns its result (SCENARIO.md)."""
+    robot, dt = scenario.robot, scenario.dt
+    controller = Controller(robot, dt, scenario.term_values())
+    q = scenario.q0
+    start = robot.ee_pose(q)
+    trajectory = trajectory_from_spec(start, scenario.data["trajectory"])
+    steps = int(round(trajectory.duration / dt))
+    obstacles = [Obstacle.from_dict(o) for o in scenario.data["obstacles"]]
+    human = human_of(scenario)
+    gaze_model = scenario.data["human"]["model"]
+    rows: dict[str, list] = {k: [] for k in (
+        "t", "q", "qd", "ee_position", "ref_position", "ref_orientation", "manipulability",
+        "gaze_distance", "min_obstacle_distance", "solve_time_us", "status")}
+    hessian_clipped = 0
+    for k in range(steps + 1):
+        t = k * dt
+        reference = trajectory.sample(t)
+        if k < steps:
+            period = Period(t=t, dt=dt, duration=trajectory.duration, target=trajectory.sample(t + dt),
+                            obstacles=obstacles, human=human)
+            command = controller.step(q, period)
+            state, qd = command.state, command.qd
+            hessian_clipped += command.info.get("hessian_clipped", 0) > 0
+            rows["solve_time_us"].append(command.solve_time_us)
+            rows["status"].append(command.status)
+        else:
+            state, qd = KinematicState(robot, q), np.zeros(robot.nv)
+        metrics = measure(state, obstacles, human, gaze_model)
+        quaternion = pin.Quaternion(reference.rotation)
+        rows["t"].append(t)
+        rows["q"].append(q.tolist())
+        rows["qd"].append(qd.tolist())
+        rows["ee_position"].append(metrics.ee_position.tolist())
+        rows["ref_position"].append(reference.translation.tolist())
+        rows["ref_orientation"].append([quaternion.w, quaternion.x, quaternion.y, quaternion.z])
+        rows["manipulability"].append(metrics.manipulability)
+        rows["gaze_distance"].append(metrics.gaze_distance)
+        rows["min_obstacle_distance"].append(metrics.min_obstacle_distance)
+        q = q + dt * qd
+        obstacles = [o.moved(dt) for o in obstacles]
+    return _result(scenario, rows, hessian_clipped)
+
+
+def _result(scenario: Scenario, rows: dict[str, list], hessian_clipped: int) -> dict[str, Any]:
+    robot = scenario.robot
+    # The result's per-period rows have N+1 entries; the last period solves nothing.
+    rows["solve_time_us"].append(0.0)
+    rows["status"].append("ok")
+    m = np.array(rows["manipulability"])
+    errors = np.linalg.norm(np.array(rows["ee_position"]) - np.array(rows["ref_position"]), axis=1)
+    gaze = [g for g in rows["gaze_distance"] if g is not None]
+    distances = [d for d in rows["min_obstacle_distance"] if d is not None]
+    summary = {
+        "mean_manipulability_normalized": float(np.mean(m) / robot.m_max),
+        "max_position_error": float(errors.max()),
+        "final_position_error": float(errors[-1]),
+        "min_obstacle_distance": float(min(distances)) if distances else None,
+        "mean_gaze_distance": float(np.mean(gaze)) if gaze else None,
+        "fallbacks": sum(s != "ok" for s in rows["status"]),
+        "median_solve_time_us": float(np.median(rows["solve_time_us"][:-1])) if len(rows["t"]) > 1 else 0.0,
+        "hessian_clipped_periods": hessian_clipped,
+    }
+    return {
+        "scenario": scenario.name,
+        "robot": robot.name,
+        "urdf": robot.urdf_label,
+        "joint_names": robot.joint_names,
+        "ee_frame": robot.ee_frame,
+        "m_max": robot.m_max,
+        **rows,
+        "manipulability_normalized": (m / robot.m_max).tolist(),
+        "summary": summary,
+    }
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    """Saves the papers' kind of figure: normalised manipulability, gaze distance, minimum
+    obstacle distance and deviation from the path, against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array(result["t"])
+    deviation = np.linalg.norm(np.array(result["ee_position"]) - np.array(result["ref_position"]), axis=1)
+    panels = [
+        ("normalised manipulability m/m_max", result["manipulability_normalized"], None),
+        ("gaze distance d_h [m]", result["gaze_distance"], None),
+        ("min obstacle distance [m]", result["min_obstacle_distance"], None),
+        ("deviation from path [m]", deviation, None),
+    ]
+    figure, axes = plt.subplots(len(panels), 1, figsize=(7, 8), sharex=True)
+    for axis, (label, values, _) in zip(axes, panels):
+        values = np.array([np.nan if v is None else v for v in values], float)
+        if np.all(np.isnan(values)):
+            axis.text(0.5, 0.5, "not in this scenario", ha="center", va="center", transform=axis.transAxes)
+        else:
+            axis.plot(t, values)
+        axis.set_ylabel(label, fontsize=8)
+        axis.grid(alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    fallbacks = result["summary"]["fallbacks"]
+    figure.suptitle(f"{result['scenario']} ({result['robot']}), {fallbacks} fallback periods", fontsize=10)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

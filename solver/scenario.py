@@ -1,0 +1,241 @@
+"""Scenario files (SCENARIO.md) ⇄ objects, with validation that names the offending key."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solver.errors import ModelError, ScenarioError
+from solver.params import number, vector
+from solver.robot import RobotModel
+from solver.robots import ASSETS, load_robot
+from solver.terms import TERM_CLASSES
+
+SCENARIOS = ASSETS / "scenarios"
+TOP_LEVEL = {"name", "description", "robot", "q0", "dt", "q_weight", "trajectory", "obstacles", "human",
+             *(cls.section for cls in TERM_CLASSES if cls.section)}
+SHAPE_KEYS = {
+    "sphere": ({"center", "radius"}, set()),
+    "box": ({"center", "size"}, {"orientation"}),
+    "capsule": ({"a", "b", "radius"}, set()),
+}
+MAX_DURATION = 3600.0  # [s]
+
+
+@dataclass
+class Scenario:
+    """A validated scenario.
+
+    Attributes:
+        data: the scenario as JSON, with every default filled in.
+        robot: the built-in robot it names.
+    """
+
+    data: dict[str, Any]
+    robot: RobotModel
+
+    @property
+    def name(self) -> str:
+        return self.data["name"]
+
+    @property
+    def q0(self) -> np.ndarray:
+        return np.array(self.data["q0"])
+
+    @property
+    def dt(self) -> float:
+        return self.data["dt"]
+
+    def term_values(self) -> dict[str, dict]:
+        """Parameter values by term section, ready for :class:`solver.controller.Controller`."""
+        values = {cls.section: dict(self.data[cls.section]) for cls in TERM_CLASSES if cls.section}
+        values[""] = {"q_weight": self.data["q_weight"]}
+        for key in ("eye", "gaze"):
+            values["human"].pop(key, None)
+        return values
+
+
+def _object(value: Any, field: str, required: set[str], optional: set[str]) -> dict:
+    if not isinstance(value, dict):
+        raise ScenarioError(field, f"expected an object, got {value!r}")
+    prefix = f"{field}." if field else ""
+    for key in value:
+        if key not in required | optional:
+            raise ScenarioError(f"{prefix}{key}", f"unknown key; known keys: {', '.join(sorted(required | optional))}")
+    for key in sorted(required):
+        if key not in value:
+            raise ScenarioError(f"{prefix}{key}", "is required")
+    return value
+
+
+def _unit_quaternion(value: Any, field: str) -> list[float]:
+    quaternion = vector(value, 4, field)
+    norm = math.sqrt(sum(x * x for x in quaternion))
+    if abs(norm - 1.0) > 1e-3:
+        raise ScenarioError(field, f"expected a unit quaternion [w, x, y, z], got norm {norm:.6g}")
+    return [x / norm for x in quaternion]
+
+
+def _goal(value: Any, field: str) -> dict:
+    if isinstance(value, dict) and "offset" in value:
+        _object(value, field, {"offset"}, set())
+        return {"offset": vector(value["offset"], 3, f"{field}.offset")}
+    _object(value, field, {"position"}, {"orientation"})
+    goal = {"position": vector(value["position"], 3, f"{field}.position")}
+    if "orientation" in value:
+        goal["orientation"] = _unit_quaternion(value["orientation"], f"{field}.orientation")
+    return goal
+
+
+def _duration(value: Any, field: str) -> float:
+    return number(value, field, high=MAX_DURATION, above=0.0)
+
+
+def validate_trajectory(value: Any) -> dict:
+    """A ``trajectory`` section, checked: either goal and duration, or waypoints."""
+    field = "trajectory"
+    if isinstance(value, dict) and "waypoints" in value:
+        _object(value, field, {"waypoints"}, {"duration"})
+        steps = value["waypoints"]
+        if not isinstance(steps, list) or not steps:
+            raise ScenarioError(f"{field}.waypoints", f"expected a non-empty list, got {steps!r}")
+        waypoints = []
+        for i, step in enumerate(steps):
+            where = f"{field}.waypoints[{i}]"
+            _object(step, where, {"goal", "duration"}, set())
+            waypoints.append({"goal": _goal(step["goal"], f"{where}.goal"),
+                              "duration": _duration(step["duration"], f"{where}.duration")})
+        total = sum(w["duration"] for w in waypoints)
+        if "duration" in value and abs(_duration(value["duration"], f"{field}.duration") - total) > 1e-9:
+            raise ScenarioError(f"{field}.duration", f"must equal the sum of the waypoint durations ({total})")
+        return {"duration": total, "waypoints": waypoints}
+    _object(value, field, {"duration", "goal"}, set())
+    return {"duration": _duration(value["duration"], f"{field}.duration"), "goal": _goal(value["goal"], f"{field}.goal")}
+
+
+def validate_obstacle(value: Any, field: str, default_id: str) -> dict:
+    """One obstacle in scenario form (SCENARIO.md), checked; an absent id becomes ``default_id``."""
+    if not isinstance(value, dict):
+        raise ScenarioError(field, f"expected an object, got {value!r}")
+    shape = value.get("shape")
+    if shape not in SHAPE_KEYS:
+        raise ScenarioError(f"{field}.shape", f"expected one of {', '.join(SHAPE_KEYS)}, got {shape!r}")
+    required, optional = SHAPE_KEYS[shape]
+    _object(value, field, required | {"shape"}, optional | {"id", "velocity"})
+    obstacle_id = value.get("id", default_id)
+    if not isinstance(obstacle_id, str) or not obstacle_id or len(obstacle_id) > 64:
+        raise ScenarioError(f"{field}.id", f"expected a non-empty string of at most 64 characters, got {obstacle_id!r}")
+    out: dict[str, Any] = {"id": obstacle_id, "shape": shape}
+    for key in ("center", "a", "b", "velocity"):
+        if key in value:
+            out[key] = vector(value[key], 3, f"{field}.{key}")
+    if "radius" in value:
+        out["radius"] = number(value["radius"], f"{field}.radius", high=10.0, above=0.0)
+    if "size" in value:
+        out["size"] = [number(s, f"{field}.size[{i}]", high=20.0, above=0.0)
+                       for i, s in enumerate(vector(value["size"], 3, f"{field}.size"))]
+    if "orientation" in value:
+        out["orientation"] = _unit_quaternion(value["orientation"], f"{field}.orientation")
+    return out
+
+
+def validate_obstacles(value: Any, field: str = "obstacles") -> list[dict]:
+    """A list of obstacles with unique ids."""
+    if not isinstance(value, list):
+        raise ScenarioError(field, f"expected a list, got {value!r}")
+    obstacles = [validate_obstacle(o, f"{field}[{i}]", f"obstacle{i}") for i, o in enumerate(value)]
+    ids = [o["id"] for o in obstacles]
+    for i, obstacle_id in enumerate(ids):
+        if obstacle_id in ids[:i]:
+            raise ScenarioError(f"{field}[{i}].id", f"duplicate id {obstacle_id!r}")
+    return obstacles
+
+
+def validate_gaze_pose(eye: Any, gaze: Any, field: str = "human") -> tuple[list[float], list[float]]:
+    """The eye position [m] and a non-zero gaze direction."""
+    eye = vector(eye, 3, f"{field}.eye")
+    gaze = vector(gaze, 3, f"{field}.gaze")
+    if math.sqrt(sum(g * g for g in gaze)) < 1e-9:
+        raise ScenarioError(f"{field}.gaze", f"expected a non-zero direction, got {gaze}")
+    return eye, gaze
+
+
+def validate(data: Any) -> Scenario:
+    """Checks a scenario and fills in every default.
+
+    Raises:
+        ScenarioError: naming the offending key (``collision.d_s``, ``q0[3]``, …).
+    """
+    data = _object(data, "", {"name", "q0", "trajectory"}, TOP_LEVEL)
+    if not isinstance(data["name"], str) or not data["name"]:
+        raise ScenarioError("name", f"expected a non-empty string, got {data['name']!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError("description", f"expected a string, got {description!r}")
+    robot_name = data.get("robot", "baxter_right")
+    try:
+        robot = load_robot(robot_name if isinstance(robot_name, str) else repr(robot_name))
+    except ModelError as error:
+        raise ScenarioError("robot", str(error)) from None
+    q0 = vector(data["q0"], robot.nv, "q0")
+    for i, (value, low, high) in enumerate(zip(q0, robot.q_min, robot.q_max)):
+        if not low <= value <= high:
+            raise ScenarioError(f"q0[{i}]", f"{robot.joint_names[i]}={value} is outside its limits [{low:.4g}, {high:.4g}]")
+    out: dict[str, Any] = {
+        "name": data["name"],
+        "description": description,
+        "robot": robot.name,
+        "q0": q0,
+        "dt": number(data.get("dt", 0.01), "dt", high=1.0, above=0.0),
+        "trajectory": validate_trajectory(data["trajectory"]),
+        "obstacles": validate_obstacles(data.get("obstacles", [])),
+    }
+    for cls in TERM_CLASSES:
+        term = cls()
+        if not cls.section:
+            out.update(term.validated({k: data[k] for k in ("q_weight",) if k in data}))
+            continue
+        section = data.get(cls.section, {})
+        if cls.section == "human":
+            section = _object(section, "human", set(), {"eye", "gaze", *(p.name for p in cls.parameters)})
+            section = dict(section)
+            eye, gaze = section.pop("eye", None), section.pop("gaze", None)
+            if (eye is None) != (gaze is None):
+                raise ScenarioError("human.eye" if eye is None else "human.gaze", "is required with the other")
+            values = term.validated(section)
+            if eye is not None:
+                values["eye"], values["gaze"] = validate_gaze_pose(eye, gaze)
+            out["human"] = values
+            continue
+        out[cls.section] = term.validated(section)
+    return Scenario(out, robot)
+
+
+def read(source: str | Path) -> Scenario:
+    """Loads and checks a scenario: a file path, ``-`` for standard input, or a shipped name."""
+    if str(source) == "-":
+        text = sys.stdin.read()
+    else:
+        path = Path(source)
+        if not path.exists() and (SCENARIOS / f"{source}.json").exists():
+            path = SCENARIOS / f"{source}.json"
+        try:
+            text = path.read_text()
+        except OSError as error:
+            raise ScenarioError("", f"cannot read scenario {str(source)!r}: {error.strerror}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ScenarioError("", f"not valid JSON: {error}") from None
+    return validate(data)
+
+
+def shipped() -> list[str]:
+    """Names of the scenarios shipped in ``assets/scenarios/``."""
+    return sorted(p.stem for p in SCENARIOS.glob("*.json"))

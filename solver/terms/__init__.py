@@ -1,0 +1,16 @@
+"""Every term of FORMULATION.md, each behind the :class:`Term` interface."""
+
+from solver.terms.base import Human, Period, Term
+from solver.terms.gaze import Gaze
+from solver.terms.joint_limits import JointLimits
+from solver.terms.manipulability import Manipulability
+from solver.terms.obstacles import ObstacleAvoidance
+from solver.terms.relaxation import Relaxation
+from solver.terms.tracking import Tracking
+
+TERM_CLASSES = (Tracking, JointLimits, ObstacleAvoidance, Relaxation, Manipulability, Gaze)
+
+__all__ = [
+    "TERM_CLASSES", "Gaze", "Human", "JointLimits", "Manipulability", "ObstacleAvoidance", "Period",
+    "Relaxation", "Term", "Tracking",
+]

@@ -1,0 +1,89 @@
+"""The interface every term of FORMULATION.md implements (STYLE.md, "One interface")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from solver.geometry import Obstacle
+from solver.kinematics import KinematicState
+from solver.params import Parameter, Section
+from solver.qp import Layout, QpBlock
+
+
+@dataclass
+class Human:
+    """The person's eyes G1 [m] and gaze direction G2 − G1 (FORMULATION §7)."""
+
+    eye: np.ndarray
+    gaze: np.ndarray
+
+
+@dataclass
+class Period:
+    """What a term needs to know about the current period besides the kinematics.
+
+    Attributes:
+        t: time since the start of the current trajectory [s].
+        dt: control period T [s].
+        duration: T_f of the current trajectory [s].
+        target: the reference pose r(t + T).
+        obstacles: the obstacles now.
+        human: the person, or None.
+        q_weight: the joint-velocity cost weight (Q = q_weight·I).
+        force_relaxation: set by the fallback ladder (FORMULATION §8).
+        secondary: False when the fallback ladder has dropped the secondary objectives.
+    """
+
+    t: float
+    dt: float
+    duration: float
+    target: pin.SE3
+    obstacles: list[Obstacle] = field(default_factory=list)
+    human: Human | None = None
+    q_weight: float = 1.0
+    force_relaxation: bool = False
+    secondary: bool = True
+
+
+class Term:
+    """A term of the method: declared parameters, slack columns, and a QP block.
+
+    Subclasses set ``section`` (the scenario key), ``doc`` and ``parameters``, and may
+    override :meth:`check` for rules across parameters.
+    """
+
+    section: str = ""
+    doc: str = ""
+    parameters: list[Parameter] = []
+
+    def __init__(self, values: dict[str, Any] | None = None):
+        self.settings = Section(self.section, self.parameters, self.doc)
+        self.configure(values or {})
+
+    @property
+    def values(self) -> dict[str, Any]:
+        return self.settings.values
+
+    def validated(self, updates: dict[str, Any]) -> dict[str, Any]:
+        """The values with ``updates`` applied, or ScenarioError; changes nothing."""
+        values = self.settings.checked(updates)
+        self.check(values)
+        return values
+
+    def configure(self, updates: dict[str, Any]) -> None:
+        """Applies ``updates`` if they are all valid; otherwise raises and changes nothing."""
+        self.settings.values = self.validated(updates)
+
+    def check(self, values: dict[str, Any]) -> None:
+        """Raises ScenarioError when ``values`` break a rule across parameters."""
+
+    def reserve(self, period: Period, layout: Layout) -> None:
+        """Asks ``layout`` for the slack columns this term needs this period."""
+
+    def block(self, state: KinematicState, period: Period, layout: Layout) -> QpBlock | None:
+        """This term's contribution to the period's QP, or None when it adds nothing."""
+        raise NotImplementedError

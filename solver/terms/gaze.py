@@ -1,0 +1,53 @@
+"""Human awareness: keep the end effector near the person's gaze (FORMULATION §7)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from solver.geometry import closest_gaze_point
+from solver.kinematics import KinematicState
+from solver.params import Parameter
+from solver.qp import Layout, QpBlock
+from solver.terms.base import Period, Term
+
+SLACK_BOUND = 1e3  # δ_h⁺ [m]: loose, the slack's cost keeps it small
+
+
+class Gaze(Term):
+    """Linear: cost β δ_h, T ∇d_hᵀ qd − δ_h ≤ 0. Quadratic: cost ½ β δ_h², T ∇d_hᵀ qd − δ_h = −d_h."""
+
+    section = "human"
+    doc = "Keep the end effector close to where the person looks, so they can see what it does."
+    parameters = [
+        Parameter("beta", 0.0, "weight β of the gaze-distance objective (0 turns it off)", 0.0, 1e7, log=True),
+        Parameter("approach", "quadratic", "linear: reward approaching the gaze; quadratic: penalise the distance",
+                  choices=("linear", "quadratic")),
+        Parameter("model", "ray", "ray: the gaze starts at the eyes; line: the papers' infinite line",
+                  choices=("ray", "line")),
+    ]
+
+    def active(self, period: Period) -> bool:
+        return self.values["beta"] > 0 and period.human is not None and period.secondary
+
+    def reserve(self, period: Period, layout: Layout) -> None:
+        if self.active(period):
+            layout.add("gaze", 1)
+
+    def block(self, state: KinematicState, period: Period, layout: Layout) -> QpBlock | None:
+        if not self.active(period):
+            return None
+        v, dt = self.values, period.dt
+        gaze = closest_gaze_point(state.p_ee, period.human.eye, period.human.gaze, v["model"])
+        row = np.zeros(layout.size)
+        column = layout["gaze"]
+        row[layout.qd], row[column] = dt * (gaze.row @ state.J[:3]), -1.0
+        H, g = layout.cost()
+        lower, upper = layout.box()
+        info = {"gaze_point": gaze.point, "gaze_distance": gaze.distance}
+        if v["approach"] == "linear":
+            g[column] = v["beta"]
+            lower[column], upper[column] = -gaze.distance, SLACK_BOUND
+            return QpBlock(g=g, C=row[None], u=np.zeros(1), lower=lower, upper=upper, info=info)
+        H[column, column] = v["beta"]
+        lower[column], upper[column] = 0.0, SLACK_BOUND
+        return QpBlock(H=H, A=row[None], b=np.array([-gaze.distance]), lower=lower, upper=upper, info=info)

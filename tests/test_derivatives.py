@@ -1,0 +1,109 @@
+"""Every analytic derivative against central differences (FORMULATION §4, §6, §7)."""
+
+import numpy as np
+import pytest
+
+from solver.geometry import Obstacle, closest_gaze_point
+from solver.kinematics import (
+    KinematicState,
+    jacobian_derivatives,
+    manipulability,
+    manipulability_hessian,
+    numeric_manipulability_gradient,
+)
+from solver.terms.obstacles import robot_pairs
+
+CONFIGURATIONS = 20
+
+
+def configurations(robot, seed=0):
+    """Random configurations away from singularities, where differences are well conditioned."""
+    rng = np.random.default_rng(seed)
+    found = []
+    while len(found) < CONFIGURATIONS:
+        q = robot.random_configuration(rng, margin=0.05)
+        if KinematicState(robot, q).m > 0.02 * robot.m_max:
+            found.append(q)
+    return found
+
+
+def central_difference(f, q, h=1e-6):
+    return np.array([(f(q + e) - f(q - e)) / (2 * h) for e in np.eye(len(q)) * h])
+
+
+def test_jacobian_derivatives_match_differences(robot):
+    for q in configurations(robot)[:5]:
+        analytic = jacobian_derivatives(KinematicState(robot, q).J)
+        numeric = central_difference(lambda x: KinematicState(robot, x).J, q)
+        np.testing.assert_allclose(analytic, numeric, atol=1e-6)
+
+
+def test_manipulability_gradient_matches_differences(robot):
+    for q in configurations(robot):
+        analytic = KinematicState(robot, q).manipulability_gradient
+        # h = 1e-5: round-off in m (≈1e-12 relative) dominates below it.
+        numeric = central_difference(lambda x: manipulability(KinematicState(robot, x).J), q, h=1e-5)
+        np.testing.assert_allclose(analytic, numeric, atol=1e-7)
+        np.testing.assert_allclose(numeric_manipulability_gradient(robot, q), analytic, atol=1e-6)
+
+
+def test_manipulability_hessian_matches_differences(robot):
+    for q in configurations(robot):
+        analytic = manipulability_hessian(robot, q, "analytic")
+        numeric = central_difference(lambda x: KinematicState(robot, x).manipulability_gradient, q, h=1e-5)
+        np.testing.assert_allclose(analytic, (numeric + numeric.T) / 2, atol=1e-6)
+        np.testing.assert_allclose(manipulability_hessian(robot, q, "numeric", h=1e-4), analytic, rtol=2e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("model", ["ray", "line"])
+def test_gaze_distance_gradient_matches_differences(robot, model):
+    rng = np.random.default_rng(1)
+    checked = 0
+    for q in configurations(robot):
+        eye, gaze = rng.uniform(-1, 1, 3), rng.normal(size=3)
+        state = KinematicState(robot, q)
+        point = closest_gaze_point(state.p_ee, eye, gaze, model)
+        along = (state.p_ee - eye) @ gaze / np.linalg.norm(gaze)
+        if point.distance < 1e-3 or abs(along) < 1e-3:
+            continue  # not differentiable there (on the line, or at the ray's start)
+        analytic = point.row @ state.J[:3]
+        numeric = central_difference(
+            lambda x: closest_gaze_point(KinematicState(robot, x).p_ee, eye, gaze, model).distance, q
+        )
+        np.testing.assert_allclose(analytic, numeric, atol=1e-7)
+        checked += 1
+    assert checked >= 15
+
+
+SHAPES = [
+    {"id": "s", "shape": "sphere", "center": [0.5, -0.4, 0.3], "radius": 0.08},
+    {"id": "c", "shape": "capsule", "a": [0.4, -0.6, 0.0], "b": [0.7, -0.2, 0.5], "radius": 0.05},
+    {"id": "b", "shape": "box", "center": [0.6, -0.3, 0.2], "size": [0.2, 0.3, 0.1],
+     "orientation": [0.9238795, 0.0, 0.3826834, 0.0]},
+]
+
+
+@pytest.mark.parametrize("spec", SHAPES, ids=lambda s: s["shape"])
+def test_obstacle_distance_gradient_matches_differences(robot, spec):
+    """∂d/∂q = −nᵀ J_p(q, p1) for every (body, obstacle) pair (FORMULATION §4)."""
+    obstacle = Obstacle.from_dict(spec)
+    checked = 0
+    for q in configurations(robot, seed=2):
+        pairs = robot_pairs(KinematicState(robot, q), [obstacle], np.inf)
+        state = KinematicState(robot, q)
+        for i in range(len(pairs)):
+            if pairs.distance[i] < 0.01:
+                continue  # overlapping or touching: no unique closest points
+            body = pairs.body[i]
+            Jp = state.point_jacobians(robot.capsule_joints[[body]], pairs.p_robot[[i]])[0]
+            analytic = -pairs.normal[i] @ Jp
+
+            def distance(x, body=body):
+                p = robot_pairs(KinematicState(robot, x), [obstacle], np.inf)
+                return p.distance[p.body == body][0]
+
+            numeric = central_difference(distance, q, h=1e-6)
+            np.testing.assert_allclose(analytic, numeric, atol=2e-5)
+            checked += 1
+            break  # one pair per configuration keeps the test short
+    assert checked >= 15
