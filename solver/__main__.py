@@ -42,7 +42,8 @@ def _run(args) -> int:
         runner.plot(result, args.plot)
     s = result["summary"]
     print(
-        f"{result['scenario']}: {len(result['t']) - 1} periods, mean m/m_max {s['mean_manipulability_normalized']:.3f}, "
+        f"{result['scenario']}: {len(result['t']) - 1} periods, "
+        f"mean m/m_max {s['mean_manipulability_normalized']:.3f}, "
         f"max error {s['max_position_error'] * 1e3:.2f} mm, {s['fallbacks']} fallbacks, "
         f"median period {s['median_solve_time_us']:.0f} us"
     )

@@ -91,15 +91,18 @@ class Controller:
         period = replace(period, q_weight=self.terms[""].values["q_weight"])
         # A non-finite joint (a sensor fault) gets the box [0, 0].
         lower, upper = (np.nan_to_num(x, nan=0.0) for x in self.joint_limits.bounds(state, period.dt))
-        for status, changes in FALLBACKS:
-            attempt = replace(period, **changes)
-            qd, info = self._solve(state, attempt)
-            if qd is not None:
-                break
-        else:
-            status, qd, info = "stopped", np.zeros(self.robot.nv), info
+        status, qd, info = self._fallback_ladder(state, period)
         qd = np.clip(qd, lower, upper)  # solver tolerances are not limits
         return Command(qd, status, (time.perf_counter() - start) * 1e6, state, info)
+
+    def _fallback_ladder(self, state: KinematicState, period: Period) -> tuple[str, np.ndarray, dict]:
+        """Solves each rung of FALLBACKS in turn; qd = 0 (``stopped``) when every rung fails."""
+        info: dict[str, Any] = {}
+        for status, changes in FALLBACKS:
+            qd, info = self._solve(state, replace(period, **changes))
+            if qd is not None:
+                return status, qd, info
+        return "stopped", np.zeros(self.robot.nv), info
 
     def _solve(self, state: KinematicState, period: Period) -> tuple[np.ndarray | None, dict]:
         """Builds and solves one QP; returns (qd or None, the terms' info)."""
@@ -113,7 +116,9 @@ class Controller:
             for block in blocks:
                 info.update(block.info)
             problem = QpProblem.stack(layout, blocks)
-            if not all(np.all(np.isfinite(x)) for x in (problem.H, problem.g, problem.A, problem.b, problem.C, problem.u)):
+            if not all(
+                np.all(np.isfinite(x)) for x in (problem.H, problem.g, problem.A, problem.b, problem.C, problem.u)
+            ):
                 return None, info
             z = self.solver.solve(problem)
         except (ValueError, np.linalg.LinAlgError, RuntimeError):

@@ -40,7 +40,7 @@ class Obstacle:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @classmethod
-    def from_dict(cls, spec: dict) -> "Obstacle":
+    def from_dict(cls, spec: dict) -> Obstacle:
         """Builds an obstacle from its scenario form (SCENARIO.md), already validated."""
         velocity = np.asarray(spec.get("velocity", [0.0, 0.0, 0.0]), float)
         shape = spec["shape"]
@@ -53,13 +53,24 @@ class Obstacle:
         w, x, y, z = spec.get("orientation", [1.0, 0.0, 0.0, 0.0])
         rotation = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
         center = np.asarray(spec["center"], float)
-        return cls(spec["id"], shape, center=center, size=np.asarray(spec["size"], float), rotation=rotation, velocity=velocity)
+        return cls(
+            spec["id"], shape, center=center, size=np.asarray(spec["size"], float), rotation=rotation, velocity=velocity
+        )
 
-    def moved(self, dt: float) -> "Obstacle":
+    def moved(self, dt: float) -> Obstacle:
         """The obstacle after moving at its own velocity for ``dt`` [s]."""
         step = self.velocity * dt
-        return Obstacle(self.id, self.shape, self.a + step, self.b + step, self.radius, self.center + step,
-                        self.size, self.rotation, self.velocity)
+        return Obstacle(
+            self.id,
+            self.shape,
+            self.a + step,
+            self.b + step,
+            self.radius,
+            self.center + step,
+            self.size,
+            self.rotation,
+            self.velocity,
+        )
 
     @property
     def bounding_radius(self) -> float:

@@ -110,9 +110,12 @@ def _jacobian_at(robot: RobotModel, q: np.ndarray) -> np.ndarray:
 def numeric_manipulability_gradient(robot: RobotModel, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
     """∇m by central differences, as in the original work: 2n Jacobians (FORMULATION §6)."""
     eye = np.eye(len(q)) * h
-    return np.array([
-        (manipulability(_jacobian_at(robot, q + e)) - manipulability(_jacobian_at(robot, q - e))) / (2 * h) for e in eye
-    ])
+    return np.array(
+        [
+            (manipulability(_jacobian_at(robot, q + e)) - manipulability(_jacobian_at(robot, q - e))) / (2 * h)
+            for e in eye
+        ]
+    )
 
 
 def manipulability_hessian(robot: RobotModel, q: np.ndarray, gradient: str, h: float = 1e-5) -> np.ndarray:
@@ -132,8 +135,10 @@ def manipulability_hessian(robot: RobotModel, q: np.ndarray, gradient: str, h: f
         H = np.array(cols)
     else:
         m = lambda x: manipulability(_jacobian_at(robot, x))  # noqa: E731
-        H = np.array([
-            [(m(q + ei + ej) - m(q + ei - ej) - m(q - ei + ej) + m(q - ei - ej)) / (4 * h * h) for ej in eye]
-            for ei in eye
-        ])
+        H = np.array(
+            [
+                [(m(q + ei + ej) - m(q + ei - ej) - m(q - ei + ej) + m(q - ei - ej)) / (4 * h * h) for ej in eye]
+                for ei in eye
+            ]
+        )
     return (H + H.T) / 2

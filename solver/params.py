@@ -67,8 +67,9 @@ class Parameter:
         return number(value, field_name, self.low, self.high)
 
 
-def number(value: Any, field_name: str, low: float | None = None, high: float | None = None,
-           above: float | None = None) -> float:
+def number(
+    value: Any, field_name: str, low: float | None = None, high: float | None = None, above: float | None = None
+) -> float:
     """``value`` as a finite float in [low, high] (and > ``above``), or ScenarioError naming the field."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(field_name, f"expected a number, got {value!r}")
@@ -82,7 +83,9 @@ def number(value: Any, field_name: str, low: float | None = None, high: float | 
     return value
 
 
-def vector(value: Any, length: int, field_name: str, low: float | None = None, high: float | None = None) -> list[float]:
+def vector(
+    value: Any, length: int, field_name: str, low: float | None = None, high: float | None = None
+) -> list[float]:
     """``value`` as a list of ``length`` finite floats, or ScenarioError naming the field."""
     if not isinstance(value, (list, tuple)) or len(value) != length:
         raise ScenarioError(field_name, f"expected a list of {length} numbers, got {value!r}")

@@ -93,7 +93,7 @@ class QpProblem:
     upper: np.ndarray
 
     @classmethod
-    def stack(cls, layout: Layout, blocks: list[QpBlock]) -> "QpProblem":
+    def stack(cls, layout: Layout, blocks: list[QpBlock]) -> QpProblem:
         H, g = layout.cost()
         lower, upper = layout.box()
         for block in blocks:
@@ -148,8 +148,17 @@ class QpSolver:
         solves again from a cold start before giving up.
         """
         dims = (len(problem.g), len(problem.b), len(problem.u))
-        data = (problem.H, problem.g, problem.A, problem.b, problem.C,
-                np.full(dims[2], -INFINITY), problem.u, problem.lower, problem.upper)
+        data = (
+            problem.H,
+            problem.g,
+            problem.A,
+            problem.b,
+            problem.C,
+            np.full(dims[2], -INFINITY),
+            problem.u,
+            problem.lower,
+            problem.upper,
+        )
         if dims == self._dims:
             self._qp.update(*data)
             self._qp.solve()

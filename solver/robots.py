@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from solver.errors import ModelError
-from solver.kinematics import manipulability, manipulability_gradient, _jacobian_at
+from solver.kinematics import _jacobian_at, manipulability, manipulability_gradient
 from solver.robot import RobotModel
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
@@ -121,6 +121,7 @@ def compute_m_max(robot: RobotModel, samples: int = 4000, ascents: int = 20, see
     best = 0.0
     bounds = list(zip(robot.q_min, robot.q_max))
     for q in qs[np.argsort(values)[-ascents:]]:
+
         def negative(x):
             J = _jacobian_at(robot, x)
             return -manipulability(J), -manipulability_gradient(J)

@@ -51,16 +51,35 @@ def run(scenario: Scenario) -> dict[str, Any]:
     obstacles = [Obstacle.from_dict(o) for o in scenario.data["obstacles"]]
     human = human_of(scenario)
     gaze_model = scenario.data["human"]["model"]
-    rows: dict[str, list] = {k: [] for k in (
-        "t", "q", "qd", "ee_position", "ref_position", "ref_orientation", "manipulability",
-        "gaze_distance", "min_obstacle_distance", "solve_time_us", "status")}
+    rows: dict[str, list] = {
+        k: []
+        for k in (
+            "t",
+            "q",
+            "qd",
+            "ee_position",
+            "ref_position",
+            "ref_orientation",
+            "manipulability",
+            "gaze_distance",
+            "min_obstacle_distance",
+            "solve_time_us",
+            "status",
+        )
+    }
     hessian_clipped = 0
     for k in range(steps + 1):
         t = k * dt
         reference = trajectory.sample(t)
         if k < steps:
-            period = Period(t=t, dt=dt, duration=trajectory.duration, target=trajectory.sample(t + dt),
-                            obstacles=obstacles, human=human)
+            period = Period(
+                t=t,
+                dt=dt,
+                duration=trajectory.duration,
+                target=trajectory.sample(t + dt),
+                obstacles=obstacles,
+                human=human,
+            )
             command = controller.step(q, period)
             state, qd = command.state, command.qd
             hessian_clipped += command.info.get("hessian_clipped", 0) > 0
@@ -127,13 +146,13 @@ def plot(result: dict[str, Any], path: Path) -> None:
     t = np.array(result["t"])
     deviation = np.linalg.norm(np.array(result["ee_position"]) - np.array(result["ref_position"]), axis=1)
     panels = [
-        ("normalised manipulability m/m_max", result["manipulability_normalized"], None),
-        ("gaze distance d_h [m]", result["gaze_distance"], None),
-        ("min obstacle distance [m]", result["min_obstacle_distance"], None),
-        ("deviation from path [m]", deviation, None),
+        ("normalised manipulability m/m_max", result["manipulability_normalized"]),
+        ("gaze distance d_h [m]", result["gaze_distance"]),
+        ("min obstacle distance [m]", result["min_obstacle_distance"]),
+        ("deviation from path [m]", deviation),
     ]
     figure, axes = plt.subplots(len(panels), 1, figsize=(7, 8), sharex=True)
-    for axis, (label, values, _) in zip(axes, panels):
+    for axis, (label, values) in zip(axes, panels):
         values = np.array([np.nan if v is None else v for v in values], float)
         if np.all(np.isnan(values)):
             axis.text(0.5, 0.5, "not in this scenario", ha="center", va="center", transform=axis.transAxes)

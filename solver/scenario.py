@@ -18,8 +18,18 @@ from solver.robots import ASSETS, load_robot
 from solver.terms import TERM_CLASSES
 
 SCENARIOS = ASSETS / "scenarios"
-TOP_LEVEL = {"name", "description", "robot", "q0", "dt", "q_weight", "trajectory", "obstacles", "human",
-             *(cls.section for cls in TERM_CLASSES if cls.section)}
+TOP_LEVEL = {
+    "name",
+    "description",
+    "robot",
+    "q0",
+    "dt",
+    "q_weight",
+    "trajectory",
+    "obstacles",
+    "human",
+    *(cls.section for cls in TERM_CLASSES if cls.section),
+}
 SHAPE_KEYS = {
     "sphere": ({"center", "radius"}, set()),
     "box": ({"center", "size"}, {"orientation"}),
@@ -109,14 +119,21 @@ def validate_trajectory(value: Any) -> dict:
         for i, step in enumerate(steps):
             where = f"{field}.waypoints[{i}]"
             _object(step, where, {"goal", "duration"}, set())
-            waypoints.append({"goal": _goal(step["goal"], f"{where}.goal"),
-                              "duration": _duration(step["duration"], f"{where}.duration")})
+            waypoints.append(
+                {
+                    "goal": _goal(step["goal"], f"{where}.goal"),
+                    "duration": _duration(step["duration"], f"{where}.duration"),
+                }
+            )
         total = sum(w["duration"] for w in waypoints)
         if "duration" in value and abs(_duration(value["duration"], f"{field}.duration") - total) > 1e-9:
             raise ScenarioError(f"{field}.duration", f"must equal the sum of the waypoint durations ({total})")
         return {"duration": total, "waypoints": waypoints}
     _object(value, field, {"duration", "goal"}, set())
-    return {"duration": _duration(value["duration"], f"{field}.duration"), "goal": _goal(value["goal"], f"{field}.goal")}
+    return {
+        "duration": _duration(value["duration"], f"{field}.duration"),
+        "goal": _goal(value["goal"], f"{field}.goal"),
+    }
 
 
 def validate_obstacle(value: Any, field: str, default_id: str) -> dict:
@@ -138,8 +155,10 @@ def validate_obstacle(value: Any, field: str, default_id: str) -> dict:
     if "radius" in value:
         out["radius"] = number(value["radius"], f"{field}.radius", high=10.0, above=0.0)
     if "size" in value:
-        out["size"] = [number(s, f"{field}.size[{i}]", high=20.0, above=0.0)
-                       for i, s in enumerate(vector(value["size"], 3, f"{field}.size"))]
+        out["size"] = [
+            number(s, f"{field}.size[{i}]", high=20.0, above=0.0)
+            for i, s in enumerate(vector(value["size"], 3, f"{field}.size"))
+        ]
     if "orientation" in value:
         out["orientation"] = _unit_quaternion(value["orientation"], f"{field}.orientation")
     return out
@@ -186,7 +205,9 @@ def validate(data: Any) -> Scenario:
     q0 = vector(data["q0"], robot.nv, "q0")
     for i, (value, low, high) in enumerate(zip(q0, robot.q_min, robot.q_max)):
         if not low <= value <= high:
-            raise ScenarioError(f"q0[{i}]", f"{robot.joint_names[i]}={value} is outside its limits [{low:.4g}, {high:.4g}]")
+            raise ScenarioError(
+                f"q0[{i}]", f"{robot.joint_names[i]}={value} is outside its limits [{low:.4g}, {high:.4g}]"
+            )
     out: dict[str, Any] = {
         "name": data["name"],
         "description": description,

@@ -60,7 +60,7 @@ class Trajectory:
         begin = self.ends[index] - self.segments[index].duration
         return self.segments[index].sample(t - begin)
 
-    def reversed(self) -> "Trajectory":
+    def reversed(self) -> Trajectory:
         """The same path travelled back, for looping forward then back."""
         return Trajectory([Segment(s.goal, s.start, s.duration) for s in reversed(self.segments)])
 

@@ -67,9 +67,11 @@ def test_gaze_distance_gradient_matches_differences(robot, model):
         if point.distance < 1e-3 or abs(along) < 1e-3:
             continue  # not differentiable there (on the line, or at the ray's start)
         analytic = point.row @ state.J[:3]
-        numeric = central_difference(
-            lambda x: closest_gaze_point(KinematicState(robot, x).p_ee, eye, gaze, model).distance, q
-        )
+
+        def distance(x, eye=eye, gaze=gaze):
+            return closest_gaze_point(KinematicState(robot, x).p_ee, eye, gaze, model).distance
+
+        numeric = central_difference(distance, q)
         np.testing.assert_allclose(analytic, numeric, atol=1e-7)
         checked += 1
     assert checked >= 15
@@ -78,8 +80,13 @@ def test_gaze_distance_gradient_matches_differences(robot, model):
 SHAPES = [
     {"id": "s", "shape": "sphere", "center": [0.5, -0.4, 0.3], "radius": 0.08},
     {"id": "c", "shape": "capsule", "a": [0.4, -0.6, 0.0], "b": [0.7, -0.2, 0.5], "radius": 0.05},
-    {"id": "b", "shape": "box", "center": [0.6, -0.3, 0.2], "size": [0.2, 0.3, 0.1],
-     "orientation": [0.9238795, 0.0, 0.3826834, 0.0]},
+    {
+        "id": "b",
+        "shape": "box",
+        "center": [0.6, -0.3, 0.2],
+        "size": [0.2, 0.3, 0.1],
+        "orientation": [0.9238795, 0.0, 0.3826834, 0.0],
+    },
 ]
 
 

@@ -11,6 +11,14 @@ from solver.terms.tracking import Tracking
 TERM_CLASSES = (Tracking, JointLimits, ObstacleAvoidance, Relaxation, Manipulability, Gaze)
 
 __all__ = [
-    "TERM_CLASSES", "Gaze", "Human", "JointLimits", "Manipulability", "ObstacleAvoidance", "Period",
-    "Relaxation", "Term", "Tracking",
+    "TERM_CLASSES",
+    "Gaze",
+    "Human",
+    "JointLimits",
+    "Manipulability",
+    "ObstacleAvoidance",
+    "Period",
+    "Relaxation",
+    "Term",
+    "Tracking",
 ]

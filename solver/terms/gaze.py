@@ -20,10 +20,15 @@ class Gaze(Term):
     doc = "Keep the end effector close to where the person looks, so they can see what it does."
     parameters = [
         Parameter("beta", 0.0, "weight β of the gaze-distance objective (0 turns it off)", 0.0, 1e7, log=True),
-        Parameter("approach", "quadratic", "linear: reward approaching the gaze; quadratic: penalise the distance",
-                  choices=("linear", "quadratic")),
-        Parameter("model", "ray", "ray: the gaze starts at the eyes; line: the papers' infinite line",
-                  choices=("ray", "line")),
+        Parameter(
+            "approach",
+            "quadratic",
+            "linear: reward approaching the gaze; quadratic: penalise the distance",
+            choices=("linear", "quadratic"),
+        ),
+        Parameter(
+            "model", "ray", "ray: the gaze starts at the eyes; line: the papers' infinite line", choices=("ray", "line")
+        ),
     ]
 
     def active(self, period: Period) -> bool:

@@ -36,12 +36,19 @@ class Manipulability(Term):
     doc = "Steer the arm's redundancy (and, relaxed, the path) toward a higher manipulability index."
     parameters = [
         Parameter("alpha", 0.0, "weight α of the manipulability objective (0 turns it off)", 0.0, 1e7, log=True),
-        Parameter("order", 1, "1: first-order prediction of m; 2: add the convexified Hessian term",
-                  choices=(1, 2)),
-        Parameter("approach", "linear", "linear: reward the predicted gain; quadratic: pull m toward m_max",
-                  choices=("linear", "quadratic")),
-        Parameter("gradient", "analytic", "analytic: exact ∇m from ∂J/∂q; numeric: central differences (papers)",
-                  choices=("analytic", "numeric")),
+        Parameter("order", 1, "1: first-order prediction of m; 2: add the convexified Hessian term", choices=(1, 2)),
+        Parameter(
+            "approach",
+            "linear",
+            "linear: reward the predicted gain; quadratic: pull m toward m_max",
+            choices=("linear", "quadratic"),
+        ),
+        Parameter(
+            "gradient",
+            "analytic",
+            "analytic: exact ∇m from ∂J/∂q; numeric: central differences (papers)",
+            choices=("analytic", "numeric"),
+        ),
     ]
 
     def active(self, period: Period) -> bool:

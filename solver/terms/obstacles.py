@@ -24,7 +24,9 @@ class ObstacleAvoidance(Term):
     doc = "Keep every robot body at least d_s from every obstacle, slowing the approach from d_i."
     parameters = [
         Parameter("enabled", True, "whether the distance constraints are imposed"),
-        Parameter("d_i", 0.15, "influence distance d_i: pairs closer than this are constrained [m]", 1e-3, 2.0, unit="m"),
+        Parameter(
+            "d_i", 0.15, "influence distance d_i: pairs closer than this are constrained [m]", 1e-3, 2.0, unit="m"
+        ),
         Parameter("d_s", 0.05, "security distance d_s: the distance never goes below it [m]", 0.0, 1.0, unit="m"),
         Parameter("xi", 1.0, "approach gain ξ: speed allowed at d_i [m/s]", 1e-3, 100.0, log=True, unit="m/s"),
     ]

@@ -9,7 +9,6 @@ from solver.params import Parameter
 from solver.qp import Layout, QpBlock
 from solver.terms.base import Period, Term
 
-
 # When the fallback ladder forces relaxation on (FORMULATION §8) the arm tracks in the
 # least-squares sense: a weight that still dwarfs Q = q_weight·I, and a bound that
 # never binds. (Q_high = 1e8 with unbounded slacks stalls ProxQP.)
@@ -44,12 +43,18 @@ class Relaxation(Term):
     parameters = [
         Parameter("enabled", False, "whether the trajectory may be relaxed"),
         Parameter("t_rho", 1.0, "T_ρ: time to go from stiff to relaxed and back [s]", 1e-3, 100.0, unit="s"),
-        Parameter("q_low", 0.01, "Q_low: slack weight in the relaxed window (lower lets the EE wander)", 1e-6, 1e10,
-                  log=True),
-        Parameter("q_high", 1e8, "Q_high: slack weight at the start and end (keeps δ ≈ 0 there)", 1e-6, 1e12,
-                  log=True),
-        Parameter("bound", [20.0] * 6, "slack bound δ⁺ per row [m/s, rad/s]: the deviation is at most T·δ⁺",
-                  0.0, 1e4, length=6),
+        Parameter(
+            "q_low", 0.01, "Q_low: slack weight in the relaxed window (lower lets the EE wander)", 1e-6, 1e10, log=True
+        ),
+        Parameter("q_high", 1e8, "Q_high: slack weight at the start and end (keeps δ ≈ 0 there)", 1e-6, 1e12, log=True),
+        Parameter(
+            "bound",
+            [20.0] * 6,
+            "slack bound δ⁺ per row [m/s, rad/s]: the deviation is at most T·δ⁺",
+            0.0,
+            1e4,
+            length=6,
+        ),
     ]
 
     def active(self, period: Period) -> bool:

@@ -1,0 +1,96 @@
+"""``python -m solver run`` through the command line (SCENARIO.md, "Command")."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import Q_HOME
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+VALID = {"name": "cli", "q0": Q_HOME, "trajectory": {"duration": 0.2, "goal": {"offset": [0, 0, 0.02]}}}
+
+
+def solver(*args, stdin=None):
+    return subprocess.run(
+        [sys.executable, "-m", "solver", *args], input=stdin, capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+
+
+def test_run_writes_result_and_plot(tmp_path):
+    out, figure = tmp_path / "r.json", tmp_path / "f.png"
+    done = solver("run", "s1-vertical", "--out", str(out), "--plot", str(figure))
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    assert len(result["t"]) == 301 and result["summary"]["max_position_error"] < 1e-3
+    assert figure.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_run_reads_standard_input(tmp_path):
+    out = tmp_path / "r.json"
+    done = solver("run", "-", "--out", str(out), stdin=json.dumps(VALID))
+    assert done.returncode == 0, done.stderr
+    assert json.loads(out.read_text())["scenario"] == "cli"
+
+
+def with_(path: str, value):
+    data = json.loads(json.dumps(VALID))
+    *parents, last = path.split(".")
+    node = data
+    for key in parents:
+        node = node.setdefault(key, {})
+    node[last] = value
+    return data
+
+
+BAD = [
+    (with_("colour", "red"), "colour"),
+    (with_("q0", Q_HOME[:6]), "q0"),
+    (with_("q0", [*Q_HOME[:3], 9.0, *Q_HOME[4:]]), "q0[3]"),
+    (with_("dt", 0), "dt"),
+    (with_("dt", -0.01), "dt"),
+    (with_("trajectory.duration", 0), "trajectory.duration"),
+    (with_("trajectory.duration", -1), "trajectory.duration"),
+    (with_("robot", "ur99"), "robot"),
+    (with_("collision.d_s", 0.2), "collision.d_s"),
+    (with_("collision.xi", "fast"), "collision.xi"),
+    (with_("manipulability.alpha", -1), "manipulability.alpha"),
+    (with_("manipulability.order", 3), "manipulability.order"),
+    (with_("manipulability.wrong", 1), "manipulability.wrong"),
+    (with_("human", {"eye": [1, 0, 0], "gaze": [0, 0, 0], "beta": 1}), "human.gaze"),
+    (with_("relaxation.bound", [20] * 5), "relaxation.bound"),
+    (with_("obstacles", [{"id": "b", "shape": "sphere", "center": [0, 0, 0], "radius": 0}]), "obstacles[0].radius"),
+    (with_("obstacles", [{"id": "b", "shape": "sphere", "center": [0, 0, 0], "radius": -0.1}]), "obstacles[0].radius"),
+    (with_("obstacles", [{"id": "b", "shape": "cone", "center": [0, 0, 0]}]), "obstacles[0].shape"),
+    (
+        with_("trajectory.goal", {"position": [0.5, -0.5, 0.2], "orientation": [2, 0, 0, 0]}),
+        "trajectory.goal.orientation",
+    ),
+    (with_("joint_limits.rho_s", 0.5), "joint_limits.rho_s"),
+]
+
+
+@pytest.mark.parametrize("data,field", BAD, ids=[f for _, f in BAD])
+def test_bad_scenario_exits_2_naming_the_field(tmp_path, data, field):
+    out = tmp_path / "r.json"
+    scenario_file = tmp_path / "s.json"
+    scenario_file.write_text(json.dumps(data))
+    done = solver("run", str(scenario_file), "--out", str(out))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0], done.stderr
+    assert not out.exists()
+
+
+def test_nan_is_rejected(tmp_path):
+    out = tmp_path / "r.json"
+    text = json.dumps(VALID).replace('"duration": 0.2', '"duration": NaN')
+    done = solver("run", "-", "--out", str(out), stdin=text)
+    assert done.returncode == 2 and "trajectory.duration" in done.stderr and not out.exists()
+
+
+def test_missing_file_and_bad_json(tmp_path):
+    assert solver("run", str(tmp_path / "nope.json"), "--out", str(tmp_path / "r.json")).returncode == 2
+    done = solver("run", "-", "--out", str(tmp_path / "r.json"), stdin="{not json")
+    assert done.returncode == 2 and "JSON" in done.stderr

@@ -1,0 +1,78 @@
+"""The terms' own rules: the velocity damper, the stiffness profile, the convex Hessian."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from solver.errors import ScenarioError
+from solver.robots import load_robot
+from solver.terms import Gaze, JointLimits, Manipulability, ObstacleAvoidance, Relaxation
+from solver.terms.joint_limits import velocity_box
+from solver.terms.manipulability import convex_second_order
+from solver.terms.relaxation import quintic, stiffness
+
+ARM = load_robot("baxter_right")
+
+
+@given(st.integers(0, 2**31), st.floats(0.05, 0.5), st.floats(0.0, 0.04), st.floats(0.1, 10.0))
+def test_velocity_box_admits_rest_and_never_steps_past_a_limit(seed, rho_i, rho_s, xi):
+    q = np.random.default_rng(seed).uniform(ARM.q_min, ARM.q_max)
+    lower, upper = velocity_box(q, ARM.q_min, ARM.q_max, ARM.v_max, rho_i, rho_s, xi, 0.01)
+    assert np.all(lower <= 0) and np.all(upper >= 0)
+    assert np.all(q + 0.01 * upper <= ARM.q_max + 1e-12) and np.all(q + 0.01 * lower >= ARM.q_min - 1e-12)
+    assert np.all(-ARM.v_max <= lower) and np.all(upper <= ARM.v_max)
+
+
+def test_velocity_box_stops_at_the_safety_margin():
+    q = ARM.q_max - 0.02  # exactly at ρ_s
+    _, upper = velocity_box(q, ARM.q_min, ARM.q_max, ARM.v_max, 0.2, 0.02, 1.0, 0.01)
+    np.testing.assert_allclose(upper, 0.0, atol=1e-12)
+    _, upper = velocity_box(ARM.q_max - 0.11, ARM.q_min, ARM.q_max, ARM.v_max, 0.2, 0.02, 1.0, 0.01)
+    np.testing.assert_allclose(upper, 0.5)  # halfway through the influence band: ξ/2
+
+
+def test_stiffness_profile_is_stiff_at_the_ends_and_smooth():
+    f = lambda t: stiffness(t, 6.0, 1.0, 0.01, 1e8)  # noqa: E731
+    assert f(0.0) == 1e8 and f(6.0) == 1e8 and f(3.0) == 0.01
+    assert f(1.0) == pytest.approx(0.01) and f(5.0) == pytest.approx(0.01)
+    h = 1e-4
+    for x in (0.0, 1.0):  # σ' and σ'' vanish at both ends
+        assert abs(quintic(x + h) - quintic(x - h)) / (2 * h) < 1e-6
+        assert abs(quintic(x + h) - 2 * quintic(x) + quintic(x - h)) / h**2 < 1e-2
+    assert stiffness(0.4, 1.0, 1.0, 0.01, 1e8) > 0.01  # T_ρ capped at T_f / 2: still ramping
+    assert stiffness(0.5, 1.0, 1.0, 0.01, 1e8) == pytest.approx(0.01)
+
+
+@given(st.integers(0, 2**31), st.floats(1.0, 1e7))
+def test_second_order_term_keeps_the_qp_convex(seed, alpha):
+    rng = np.random.default_rng(seed)
+    M = rng.normal(size=(7, 7))
+    H_m = (M + M.T) / 2
+    added, clipped = convex_second_order(H_m, alpha, 0.01, 1.0)
+    eigenvalues = np.linalg.eigvalsh(np.eye(7) + added)
+    assert eigenvalues.min() >= -1e-9
+    assert clipped == int(np.sum(np.linalg.eigvalsh(np.eye(7) - alpha * 1e-4 * H_m) < 0))
+
+
+@pytest.mark.parametrize(
+    "term,updates,field",
+    [
+        (ObstacleAvoidance, {"d_s": 0.2, "d_i": 0.1}, "collision.d_s"),
+        (ObstacleAvoidance, {"d_i": float("nan")}, "collision.d_i"),
+        (JointLimits, {"rho_s": 0.3}, "joint_limits.rho_s"),
+        (Manipulability, {"alpha": float("inf")}, "manipulability.alpha"),
+        (Manipulability, {"approach": "cubic"}, "manipulability.approach"),
+        (Gaze, {"beta": -1.0}, "human.beta"),
+        (Gaze, {"eye": [0, 0, 0]}, "human.eye"),
+        (Relaxation, {"enabled": 1}, "relaxation.enabled"),
+        (Relaxation, {"bound": [1, 2]}, "relaxation.bound"),
+    ],
+)
+def test_bad_parameters_are_rejected_naming_the_field(term, updates, field):
+    instance = term()
+    before = dict(instance.values)
+    with pytest.raises(ScenarioError, match=field.replace(".", r"\.")) as error:
+        instance.configure(updates)
+    assert error.value.field == field
+    assert instance.values == before
