@@ -25,6 +25,8 @@ class Parameter:
         choices: allowed values for a choice parameter.
         log: whether a GUI should use a log scale.
         length: for vector parameters, the number of elements.
+        unit: for display, e.g. ``m``.
+        slider: a GUI's (low, high) when the valid range is wider than useful to slide.
     """
 
     name: str
@@ -36,6 +38,7 @@ class Parameter:
     log: bool = False
     length: int | None = None
     unit: str = ""
+    slider: tuple[float, float] | None = None
 
     @property
     def kind(self) -> str:

@@ -42,7 +42,15 @@ class Relaxation(Term):
     doc = "Let the end effector leave the path in mid-trajectory and come back to it by the end."
     parameters = [
         Parameter("enabled", False, "whether the trajectory may be relaxed"),
-        Parameter("t_rho", 1.0, "T_ρ: time to go from stiff to relaxed and back [s]", 1e-3, 100.0, unit="s"),
+        Parameter(
+            "t_rho",
+            1.0,
+            "T_ρ: time to go from stiff to relaxed and back [s]",
+            1e-3,
+            100.0,
+            unit="s",
+            slider=(0.05, 5.0),
+        ),
         Parameter(
             "q_low", 0.01, "Q_low: slack weight in the relaxed window (lower lets the EE wander)", 1e-6, 1e10, log=True
         ),

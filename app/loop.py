@@ -1,0 +1,78 @@
+"""The fixed-rate control thread: steps the session at 1/dt in real time and measures itself."""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+
+import numpy as np
+
+from app.session import Session
+
+logger = logging.getLogger(__name__)
+
+
+class ControlLoop:
+    """Calls ``session.tick()`` every ``session.dt`` seconds on its own thread.
+
+    Deadlines are absolute (``start + k·dt``), so sleep overshoot does not accumulate; a
+    period that overruns by more than one period drops the missed deadlines instead of
+    bursting to catch up.
+    """
+
+    def __init__(self, session: Session):
+        self.session = session
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._ticks: collections.deque[float] = collections.deque(maxlen=2000)
+        self.overruns = 0
+        self.started = time.monotonic()
+
+    def start(self) -> None:
+        self._stop.clear()
+        self.started = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def _run(self) -> None:
+        deadline = time.perf_counter()
+        while not self._stop.is_set():
+            dt = self.session.dt
+            self._ticks.append(time.perf_counter())
+            try:
+                self.session.tick()
+            except Exception:  # the controller never raises; a bug elsewhere must not kill the loop
+                logger.exception("control period failed")
+                self.session.fault("loop")
+            deadline += dt
+            now = time.perf_counter()
+            if now > deadline + dt:
+                self.overruns += 1
+                deadline = now
+            elif deadline > now:
+                time.sleep(deadline - now)
+
+    def stats(self) -> dict[str, float]:
+        """Rate over the last second [Hz], and the period jitter p99 over the last 1000 periods [ms]."""
+        ticks = np.array(self._ticks)
+        now = time.perf_counter()
+        rate = float(np.sum(ticks > now - 1.0)) if len(ticks) else 0.0
+        periods = np.diff(ticks[-1001:])
+        jitter = float(np.percentile(np.abs(periods - self.session.dt), 99) * 1e3) if len(periods) else 0.0
+        return {
+            "loop_hz": rate,
+            "jitter_p99_ms": jitter,
+            "overruns": self.overruns,
+            "uptime_s": time.monotonic() - self.started,
+        }

@@ -1,0 +1,72 @@
+"""Starting the real app on free loopback ports for the tests."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class AppProcess:
+    """``python -m app`` in a subprocess; ``url`` is its API."""
+
+    def __init__(self, *args: str, env: dict | None = None):
+        self.api_port, self.viser_port = free_port(), free_port()
+        self.url = f"http://127.0.0.1:{self.api_port}"
+        self.viewer_url = f"http://127.0.0.1:{self.viser_port}/"
+        command = [
+            sys.executable,
+            "-m",
+            "app",
+            "--api-port",
+            str(self.api_port),
+            "--viser-port",
+            str(self.viser_port),
+            *args,
+        ]
+        self.process = subprocess.Popen(
+            command,
+            cwd=ROOT,
+            env={**os.environ, **(env or {})},
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+
+    def wait_ready(self, headers: dict | None = None, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"app exited: {self.process.stdout.read()}")
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{self.url}/api/health", headers=headers, timeout=1).status_code in (200, 401):
+                    return
+            time.sleep(0.2)
+        raise TimeoutError("app did not start")
+
+    def interrupt(self) -> float:
+        """Sends SIGINT; returns how long the process took to exit [s]."""
+        start = time.monotonic()
+        self.process.send_signal(signal.SIGINT)
+        self.process.wait(timeout=10)
+        return time.monotonic() - start
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()

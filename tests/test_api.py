@@ -1,0 +1,239 @@
+"""The HTTP and WebSocket API through a real server on a free port (API.md)."""
+
+import json
+import math
+import threading
+import time
+
+import httpx
+import pytest
+from websockets.sync.client import connect
+
+from tests.app_server import AppProcess
+
+OBSTACLE = {"shape": "sphere", "center": [0.6, -0.5, 0.3], "radius": 0.05}
+
+
+@pytest.fixture(scope="module")
+def app():
+    process = AppProcess("--headless", "--scenario", "s1-vertical")
+    process.wait_ready()
+    yield process
+    process.stop()
+
+
+@pytest.fixture
+def client(app):
+    with httpx.Client(base_url=app.url, timeout=30) as c:
+        yield c
+
+
+def test_health_and_state(client):
+    time.sleep(1.2)  # a full second of loop to measure
+    health = client.get("/api/health").json()
+    assert health["status"] == "ok" and health["loop_hz"] > 50 and health["uptime_s"] > 0
+    state = client.get("/api/state").json()
+    for key in ("t", "q", "qd", "ee", "reference", "metrics", "solve_time_us", "status", "running"):
+        assert key in state
+    assert len(state["q"]) == 7 and state["running"] is True
+    later = client.get("/api/state").json()
+    assert later["t"] > state["t"]  # simulated time advances in real time
+
+
+def test_params_patch_changes_only_the_keys_given(client):
+    before = client.get("/api/params").json()
+    after = client.patch("/api/params", json={"manipulability": {"alpha": 1234.0}, "q_weight": 2.0}).json()
+    assert after["manipulability"]["alpha"] == 1234.0 and after["q_weight"] == 2.0
+    assert after["collision"] == before["collision"]
+    assert after["manipulability"]["order"] == before["manipulability"]["order"]
+    assert client.get("/api/params").json() == after
+    client.patch("/api/params", json={"manipulability": before["manipulability"], "q_weight": before["q_weight"]})
+
+
+BAD_PARAMS = [
+    ({"manipulability": {"alpha": -1}}, "alpha"),
+    ({"human": {"beta": -5}}, "beta"),
+    ({"collision": {"d_s": 0.3}}, "d_s"),
+    ({"collision": {"radius": 1}}, "radius"),
+    ({"nonsense": 1}, "nonsense"),
+    ({"relaxation": {"enabled": "yes"}}, "enabled"),
+    ({"joint_limits": {"rho_s": 0.5, "rho_i": 0.1}}, "rho_s"),
+]
+
+
+@pytest.mark.parametrize("body,field", BAD_PARAMS, ids=[f for _, f in BAD_PARAMS])
+def test_bad_params_are_rejected_and_change_nothing(client, body, field):
+    before = client.get("/api/params").json()
+    response = client.patch("/api/params", json=body)
+    assert response.status_code == 422
+    assert field in json.dumps(response.json()["detail"])
+    assert client.get("/api/params").json() == before
+
+
+def test_nan_and_infinity_are_rejected(client):
+    before = client.get("/api/params").json()
+    for text in ('{"collision": {"xi": NaN}}', '{"manipulability": {"alpha": Infinity}}'):
+        response = client.patch("/api/params", content=text, headers={"content-type": "application/json"})
+        assert response.status_code == 422
+    assert client.get("/api/params").json() == before
+
+
+def test_obstacles_round_trip(client):
+    created = client.post("/api/obstacles", json=OBSTACLE)
+    assert created.status_code == 201
+    obstacle_id = created.json()["id"]
+    listed = {o["id"]: o for o in client.get("/api/obstacles").json()}
+    assert listed[obstacle_id]["radius"] == 0.05
+    moved = client.put(f"/api/obstacles/{obstacle_id}", json={**OBSTACLE, "center": [0.7, -0.5, 0.3]})
+    assert moved.status_code == 200 and moved.json()["center"] == [0.7, -0.5, 0.3]
+    named = client.post(
+        "/api/obstacles", json={**OBSTACLE, "id": "table", "shape": "box", "size": [0.3, 0.3, 0.1], "radius": None}
+    )
+    assert named.status_code == 422  # a box has no radius
+    box = {"id": "table", "shape": "box", "center": [0.6, -0.6, -0.2], "size": [0.3, 0.3, 0.1]}
+    assert client.post("/api/obstacles", json=box).json() == {"id": "table"}
+    assert client.post("/api/obstacles", json=box).status_code == 422  # duplicate id
+    assert client.delete(f"/api/obstacles/{obstacle_id}").status_code == 204
+    assert client.delete("/api/obstacles/table").status_code == 204
+    assert client.get("/api/obstacles").json() == []
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        {**OBSTACLE, "radius": -0.1},
+        {**OBSTACLE, "radius": 0},
+        {**OBSTACLE, "center": [0, 0]},
+        {**OBSTACLE, "colour": "red"},
+        {"shape": "cone", "center": [0, 0, 0]},
+    ],
+)
+def test_bad_obstacles_are_rejected(client, body):
+    before = client.get("/api/obstacles").json()
+    assert client.post("/api/obstacles", json=body).status_code == 422
+    assert client.get("/api/obstacles").json() == before
+
+
+def test_unknown_ids_are_404(client):
+    assert client.put("/api/obstacles/nope", json=OBSTACLE).status_code == 404
+    assert client.delete("/api/obstacles/nope").status_code == 404
+    assert client.post("/api/scenario", json={"name": "nope"}).status_code == 404
+
+
+def test_human_round_trip_and_zero_gaze(client):
+    put = client.put("/api/human", json={"eye": [1.0, -0.5, 0.5], "gaze": [-1.0, 0.0, 0.0]})
+    assert put.status_code == 200
+    assert client.get("/api/human").json() == {"eye": [1.0, -0.5, 0.5], "gaze": [-1.0, 0.0, 0.0]}
+    assert client.put("/api/human", json={"eye": [1.0, -0.5, 0.5], "gaze": [0, 0, 0]}).status_code == 422
+    assert client.put("/api/human", json={"eye": [1.0, math.pi], "gaze": [1, 0, 0]}).status_code == 422
+    assert client.get("/api/human").json()["gaze"] == [-1.0, 0.0, 0.0]
+
+
+def test_control_pause_step_play_reset(client):
+    paused = client.post("/api/control", json={"action": "pause"}).json()
+    assert paused["running"] is False
+    t0 = client.get("/api/state").json()["t"]
+    time.sleep(0.2)
+    assert client.get("/api/state").json()["t"] == t0
+    stepped = client.post("/api/control", json={"action": "step"}).json()
+    assert stepped["t"] == pytest.approx(t0 + 0.01)
+    assert client.post("/api/control", json={"action": "reset"}).json()["t"] == 0.0
+    assert client.post("/api/control", json={"action": "jump"}).status_code == 422
+    assert client.post("/api/control", json={"action": "play"}).json()["running"] is True
+
+
+def test_scenario_loading(client):
+    loaded = client.post("/api/scenario", json={"name": "s3-obstacle-elbow"}).json()
+    assert loaded["scenario"] == "s3-obstacle-elbow"
+    assert [o["id"] for o in client.get("/api/obstacles").json()] == ["ball"]
+    bad = client.post(
+        "/api/scenario",
+        json={"name": "x", "q0": [0] * 7, "trajectory": {"duration": -1, "goal": {"offset": [0, 0, 0]}}},
+    )
+    assert bad.status_code == 422 and "trajectory.duration" in bad.text
+    assert client.get("/api/state").json()["scenario"] == "s3-obstacle-elbow"
+    client.post("/api/scenario", json={"name": "s1-vertical"})
+
+
+def test_offline_run_leaves_the_live_session_alone(client):
+    before = client.get("/api/params").json()
+    result = client.post("/api/run", json={"name": "s1-vertical"}).json()
+    assert len(result["t"]) == 301 and result["summary"]["max_position_error"] < 1e-3
+    assert client.get("/api/params").json() == before
+    too_long = {
+        "name": "long",
+        "q0": [0.3, -0.4, -0.8, 1.2, 0.5, 1.0, 0.0],
+        "trajectory": {"duration": 1000, "goal": {"offset": [0, 0, 0.1]}},
+    }
+    assert client.post("/api/run", json=too_long).status_code == 422
+
+
+def test_history(client):
+    history = client.get("/api/history", params={"seconds": 1}).json()
+    assert set(history) >= {"t", "manipulability_normalized", "deviation", "solve_time_us"}
+    assert 0 < history["t"][-1] - history["t"][0] <= 1.0 + 1e-9
+    assert client.get("/api/history", params={"seconds": -1}).status_code == 422
+
+
+def test_websocket_streams_state_at_about_30_hz(app):
+    with connect(f"ws://127.0.0.1:{app.api_port}/api/stream") as websocket:
+        start, messages = time.monotonic(), []
+        while time.monotonic() - start < 1.0:
+            messages.append(json.loads(websocket.recv(timeout=5)))
+    assert 20 <= len(messages) <= 40
+    assert messages[-1]["t"] > messages[0]["t"]
+
+
+def test_loop_holds_its_rate_while_the_api_is_hammered(app):
+    stop = threading.Event()
+    counts = []
+
+    def hammer(path, method="GET", body=None):
+        n = 0
+        with httpx.Client(base_url=app.url, timeout=10) as c:
+            while not stop.is_set():
+                assert c.request(method, path, json=body).status_code < 500
+                n += 1
+        counts.append(n)
+
+    workers = [
+        threading.Thread(target=hammer, args=("/api/state",)),
+        threading.Thread(target=hammer, args=("/api/params", "PATCH", {"manipulability": {"alpha": 10.0}})),
+    ]
+    for w in workers:
+        w.start()
+    time.sleep(3.0)
+    health = httpx.get(f"{app.url}/api/health").json()
+    stop.set()
+    for w in workers:
+        w.join()
+    assert sum(counts) > 100
+    assert health["loop_hz"] >= 95
+
+
+def test_sigint_stops_within_two_seconds():
+    process = AppProcess("--headless")
+    process.wait_ready()
+    try:
+        assert process.interrupt() < 2.0
+        assert process.process.returncode == 0
+    finally:
+        process.stop()
+
+
+def test_token_is_required_when_given():
+    process = AppProcess("--headless", "--token", "s3cret")
+    process.wait_ready()
+    try:
+        assert httpx.get(f"{process.url}/api/state").status_code == 401
+        assert httpx.get(f"{process.url}/api/state", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert httpx.get(f"{process.url}/api/state", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+    finally:
+        process.stop()
+
+
+def test_binding_beyond_loopback_needs_a_token():
+    process = AppProcess("--headless", "--host", "0.0.0.0", env={"COBOT_TOKEN": ""})
+    process.process.wait(timeout=60)
+    assert process.process.returncode == 2
+    assert "--token" in process.process.stdout.read()
