@@ -115,11 +115,12 @@ class Scene:
         # The grid is the floor the robot stands on: the lowest point of its
         # meshes (Baxter's pedestal feet, z = -0.92 m), not the world z = 0.
         server.scene.add_grid("/floor", width=6.0, height=6.0, position=(0.0, 0.0, lower[2]))
-        # Initial view: from the front right and above, aimed a little in front
-        # of the robot so that the workspace and a human facing it fit in.
-        look_at = lower + (upper - lower) * np.array([0.85, 0.5, 0.5])
+        # Initial view: from the robot's right and a little in front, above the
+        # arms, so that the arm, its path and a person standing in front all show
+        # side by side instead of the person's head hiding the arm.
+        look_at = lower + (upper - lower) * np.array([0.8, 0.45, 0.7])
         server.initial_camera.look_at = look_at
-        server.initial_camera.position = look_at + np.linalg.norm(upper - lower) * np.array([0.45, -0.59, 0.33])
+        server.initial_camera.position = look_at + np.linalg.norm(upper - lower) * np.array([0.25, -0.55, 0.22])
 
         self._human = server.scene.add_transform_controls("/human", scale=0.25, visible=False)
         self._add_head(self._human.name)
