@@ -60,18 +60,23 @@ class Viewer:
             self._add_obstacle,
             self._remove_obstacle,
         )
-        with server.gui.add_folder("Live plots"):
+        # The plots get their own window, docked left, so they stay in view while the
+        # sliders of the main panel move.
+        plots_panel = server.gui.add_panel()
+        with plots_panel.add_tab("Live plots", viser.Icon.CHART_LINE):
             empty = (np.zeros(1), np.zeros(1))
             self.plots = {
                 key: server.gui.add_uplot(
                     empty,
                     (viser.uplot.Series(label="t [s]"), viser.uplot.Series(label=label, stroke=color, width=2)),
                     title=label,
-                    aspect=2.0,
+                    aspect=2.4,
                     scales={"x": viser.uplot.Scale(time=False)},
                 )
                 for key, label, color in PLOTS
             }
+        plots_panel.dock_left()
+        plots_panel.set_width(330)
 
     def _build_scene(self) -> None:
         robot = self.session.robot
