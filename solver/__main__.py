@@ -1,4 +1,5 @@
-"""``python -m solver run|mmax``: the scenario runner and the m_max cache (SCENARIO.md)."""
+"""``python -m solver run|bench|mmax|tune``: the scenario runner, the benchmark, the m_max cache and the weight
+tuner (SCENARIO.md)."""
 
 from __future__ import annotations
 
@@ -17,12 +18,25 @@ def main(argv: list[str] | None = None) -> int:
     run_parser.add_argument("scenario", help="scenario JSON file, a shipped scenario's name, or - for stdin")
     run_parser.add_argument("--out", required=True, type=Path, help="result JSON file")
     run_parser.add_argument("--plot", type=Path, help="figure (PNG) of the run")
+    bench_parser = commands.add_parser("bench", help="time the controller period against pink; print a table")
+    bench_parser.add_argument("--json", type=Path, help="also write the measurements to this JSON file")
+    bench_parser.add_argument("--repeat", type=int, default=5, help="closed-loop runs of each configuration")
+    bench_parser.add_argument("--periods", type=int, default=600, help="control periods per run")
     mmax_parser = commands.add_parser("mmax", help="recompute the cached m_max of built-in robots")
     mmax_parser.add_argument("robots", nargs="*", help="robot names (default: all built-in)")
+    from solver import tune_cli
+
+    tune_cli.add_parser(commands)
     args = parser.parse_args(argv)
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "bench":
+            from solver import bench
+
+            return bench.main(args.repeat, args.periods, args.json)
+        if args.command == "tune":
+            return tune_cli.run(args)
         from solver.robots import BUILT_IN, write_m_max
 
         print(json.dumps(write_m_max(args.robots or list(BUILT_IN)), indent=2))

@@ -8,19 +8,26 @@ from typing import Any
 
 import numpy as np
 
-from solver.errors import ScenarioError
+from solver.errors import ModelError, ScenarioError
 from solver.kinematics import KinematicState
 from solver.qp import Layout, QpProblem, QpSolver
 from solver.robot import RobotModel
 from solver.terms import TERM_CLASSES, JointLimits, Period, Term
 
-# Each rung changes the period, then solves again (FORMULATION §8); "stopped" commands qd = 0.
+# The fallback ladder (FORMULATION §8, issue 5): each rung changes the period and solves
+# again. Relaxation forced on, then the secondary objectives dropped, then the task scaled
+# down, then a QP that only brakes (task 0) while it keeps every constraint. When even that
+# fails, the command decelerates to rest within the acceleration limit ("stopped").
 FALLBACKS = (
     ("ok", {}),
     ("relaxed", {"force_relaxation": True}),
     ("tracking_only", {"force_relaxation": True, "secondary": False}),
+    ("task_scaled", {"force_relaxation": True, "secondary": False, "task_scale": 0.25}),
+    ("stopped", {"force_relaxation": True, "secondary": False, "task_scale": 0.0}),
 )
 FEASIBILITY_TOLERANCE = 1e-6  # largest constraint violation accepted from the solver
+FALLBACK_STATUSES = frozenset(name for name, _ in FALLBACKS[1:]) | {"fault_latched"}
+LATCH_PERIODS = 50  # consecutive "stopped" periods after which the fault latches until reset()
 
 
 @dataclass
@@ -29,10 +36,14 @@ class Command:
 
     Attributes:
         qd: joint velocities to apply for one period [rad/s]; finite, inside the box.
-        status: ``ok`` or the fallback that ran (``relaxed``, ``tracking_only``, ``stopped``).
+        status: ``ok``, ``singularity_slowdown`` / ``singularity_stop`` (the guard is slowing
+            the task), or the fallback that ran (``relaxed``, ``tracking_only``,
+            ``task_scaled``, ``stopped``, ``fault_latched``).
         solve_time_us: the whole period [µs].
         state: the kinematics at the period's start.
         info: what the terms measured (``pairs``, ``gaze_point``, ``hessian_clipped``, …).
+        time_scale: how fast the caller should advance the trajectory next (the singularity
+            guard's s ∈ [0, 1]).
     """
 
     qd: np.ndarray
@@ -40,6 +51,7 @@ class Command:
     solve_time_us: float
     state: KinematicState
     info: dict[str, Any] = field(default_factory=dict)
+    time_scale: float = 1.0
 
 
 class Controller:
@@ -57,6 +69,13 @@ class Controller:
         self.terms: dict[str, Term] = {cls.section: cls() for cls in TERM_CLASSES}
         self.solver = QpSolver()
         self.configure(values or {})
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets the previous command and clears a latched fault (a new start)."""
+        self.previous_qd = np.zeros(self.robot.nv)
+        self.stopped_periods = 0
+        self.latched = False
 
     @property
     def joint_limits(self) -> JointLimits:
@@ -85,21 +104,49 @@ class Controller:
         """Computes the command for one period from configuration ``q`` [rad].
 
         Never raises on numerical trouble and never returns a non-finite command.
+
+        Raises:
+            ModelError: when ``period`` has not one target per end effector of the robot.
         """
+        if period.tasks != len(self.robot.ee_frames):
+            raise ModelError(
+                f"{period.tasks} targets for the {len(self.robot.ee_frames)} end effectors of {self.robot.name}"
+            )
         start = time.perf_counter()
         state = KinematicState(self.robot, q)
-        period = replace(period, q_weight=self.terms[""].values["q_weight"])
-        # A non-finite joint (a sensor fault) gets the box [0, 0].
-        lower, upper = (np.nan_to_num(x, nan=0.0) for x in self.joint_limits.bounds(state, period.dt))
-        status, qd, info = self._fallback_ladder(state, period)
-        qd = np.clip(qd, lower, upper)  # solver tolerances are not limits
-        return Command(qd, status, (time.perf_counter() - start) * 1e6, state, info)
+        if period.q_weight != self.terms[""].values["q_weight"]:
+            period = replace(period, q_weight=self.terms[""].values["q_weight"])
+        lower, upper = self.joint_limits.bounds(state, period.dt, self.previous_qd)
+        unknown = ~(np.isfinite(lower) & np.isfinite(upper))
+        if unknown.any():  # a joint without a reading (sensor fault) brakes as fast as it may
+            step = self.robot.a_max * period.dt
+            brake = np.clip(0.0, np.nan_to_num(self.previous_qd) - step, np.nan_to_num(self.previous_qd) + step)
+            lower, upper = np.where(unknown, brake, lower), np.where(unknown, brake, upper)
+        # The singularity guard slows the trajectory (the caller's clock) and the task itself,
+        # so that a hand lagging behind its reference does not keep pulling into the singularity.
+        scale = self.terms["singularity"].time_scale(state) if np.isfinite(state.m) else 0.0
+        period = replace(period, qd_lower=lower, qd_upper=upper, task_scale=period.task_scale * scale)
+        if self.latched:
+            status, qd, info = "fault_latched", np.zeros(self.robot.nv), {}
+        else:
+            status, qd, info = self._fallback_ladder(state, period)
+        # Solver tolerances are not limits; braking to rest is "0 clipped to the box".
+        qd = np.minimum(np.maximum(qd, lower), upper)
+        self.stopped_periods = self.stopped_periods + 1 if status == "stopped" else 0
+        self.latched = self.latched or self.stopped_periods >= LATCH_PERIODS
+        if status == "ok" and scale < 1.0:
+            status = "singularity_stop" if scale == 0.0 else "singularity_slowdown"
+        self.previous_qd = qd
+        return Command(qd, status, (time.perf_counter() - start) * 1e6, state, info, scale)
 
     def _fallback_ladder(self, state: KinematicState, period: Period) -> tuple[str, np.ndarray, dict]:
-        """Solves each rung of FALLBACKS in turn; qd = 0 (``stopped``) when every rung fails."""
+        """Solves each rung of FALLBACKS in turn; qd = 0 (``stopped``, clipped to the box by
+        the caller: the fastest braking allowed) when every rung fails."""
         info: dict[str, Any] = {}
         for status, changes in FALLBACKS:
-            qd, info = self._solve(state, replace(period, **changes))
+            if "task_scale" in changes:  # the rungs scale the task further down
+                changes = {**changes, "task_scale": changes["task_scale"] * period.task_scale}
+            qd, info = self._solve(state, replace(period, **changes) if changes else period)
             if qd is not None:
                 return status, qd, info
         return "stopped", np.zeros(self.robot.nv), info
@@ -116,13 +163,11 @@ class Controller:
             for block in blocks:
                 info.update(block.info)
             problem = QpProblem.stack(layout, blocks)
-            if not all(
-                np.all(np.isfinite(x)) for x in (problem.H, problem.g, problem.A, problem.b, problem.C, problem.u)
-            ):
+            if not problem.finite():
                 return None, info
             z = self.solver.solve(problem)
         except (ValueError, np.linalg.LinAlgError, RuntimeError):
             return None, info
-        if z is None or not np.all(np.isfinite(z)) or problem.violation(z) > FEASIBILITY_TOLERANCE:
+        if z is None or not np.isfinite(z).all() or problem.violation(z) > FEASIBILITY_TOLERANCE:
             return None, info
         return z[layout.qd], info

@@ -7,6 +7,7 @@ negative when the shapes overlap.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import coal
@@ -80,32 +81,32 @@ class Obstacle:
         return float(np.linalg.norm(self.b - self.a) / 2 + self.radius)
 
 
-def closest_points_segments(a1, b1, a2, b2):
-    """Closest points between segments ``a1–b1`` and ``a2–b2``, vectorised over rows.
+# Rows of the differences d1 = b1 − a1, d2 = b2 − a2, r = a1 − a2 from the points [a1, b1, a2, b2].
+_DIFFERENCES = np.array([[-1.0, 1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 1.0], [1.0, 0.0, -1.0, 0.0]])
+
+
+def closest_points_segments(ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Parameters of the closest points between segments ``a1–b1`` and ``a2–b2``, vectorised over pairs.
+
+    Ericson's clamped solution (Real-Time Collision Detection §5.1.9) written as three clamped
+    projections: s on the first segment from the two lines' closest points, t on the second
+    given s, then s given t. Degenerate segments (points) and parallel ones need no branch:
+    their terms vanish, or any s the first step gives is corrected by the last.
 
     Args:
-        a1, b1, a2, b2: (K, 3) segment ends [m].
+        ends: (K, 4, 3) the points a1, b1, a2, b2 of each pair [m].
 
     Returns:
-        c1, c2: (K, 3) closest points on the first and second segments.
+        s, t: (K,) the closest points are a1 + s (b1 − a1) and a2 + t (b2 − a2).
     """
-    d1, d2, r = b1 - a1, b2 - a2, a1 - a2
-    aa = np.einsum("ij,ij->i", d1, d1)
-    ee = np.einsum("ij,ij->i", d2, d2)
-    ff = np.einsum("ij,ij->i", d2, r)
-    cc = np.einsum("ij,ij->i", d1, r)
-    bb = np.einsum("ij,ij->i", d1, d2)
+    D = _DIFFERENCES @ ends  # (K, 3, 3): d1, d2, r
+    G = D @ D.transpose(0, 2, 1)  # their dot products
+    aa, bb, cc, ee, ff = G[:, 0, 0], G[:, 0, 1], G[:, 0, 2], G[:, 1, 1], G[:, 1, 2]
     tiny = 1e-12
-    denom = aa * ee - bb * bb
-    # Ericson, Real-Time Collision Detection §5.1.9, with the degenerate cases folded in.
-    s = np.where(denom > tiny, np.clip((bb * ff - cc * ee) / np.maximum(denom, tiny), 0, 1), 0.0)
-    s = np.where(aa > tiny, s, 0.0)
-    t = np.where(ee > tiny, (bb * s + ff) / np.maximum(ee, tiny), 0.0)
-    s_low = np.where(aa > tiny, np.clip(-cc / np.maximum(aa, tiny), 0, 1), 0.0)
-    s_high = np.where(aa > tiny, np.clip((bb - cc) / np.maximum(aa, tiny), 0, 1), 0.0)
-    s = np.where(t < 0, s_low, np.where(t > 1, s_high, s))
-    t = np.clip(t, 0, 1)
-    return a1 + s[:, None] * d1, a2 + t[:, None] * d2
+    s = np.minimum(np.maximum((bb * ff - cc * ee) / np.maximum(aa * ee - bb * bb, tiny), 0.0), 1.0)
+    t = np.minimum(np.maximum((bb * s + ff) / np.maximum(ee, tiny), 0.0), 1.0)
+    s = np.minimum(np.maximum((bb * t - cc) / np.maximum(aa, tiny), 0.0), 1.0)
+    return s, t
 
 
 @dataclass
@@ -130,71 +131,115 @@ class Pairs:
         return len(self.distance)
 
 
-def _unit(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    norms = np.linalg.norm(vectors, axis=1, keepdims=True)
-    return np.where(norms > 1e-9, vectors / np.maximum(norms, 1e-9), fallback)
-
-
-def capsule_pairs(a, b, radius, obstacles: list[Obstacle], max_distance: float) -> Pairs:
+def capsule_pairs(ends: np.ndarray, radius: np.ndarray, obstacles: list[Obstacle], max_distance: float) -> Pairs:
     """Every (body, obstacle) pair closer than ``max_distance`` [m], with closest points.
 
+    Spheres and capsules are handled in closed form, each kind vectorised over all its pairs;
+    pairs are dropped on their distance, before their normals and surface points are formed.
+
     Args:
-        a, b: (B, 3) robot capsule segment ends in the world [m].
+        ends: (B, 2, 3) the segment ends a, b of the robot capsules in the world [m].
         radius: (B,) robot capsule radii [m].
         obstacles: the obstacles.
-        max_distance: pairs farther than this are dropped before anything else is done.
+        max_distance: pairs farther than this are dropped.
     """
-    n_bodies = len(radius)
-    rows = []
-    round_ids = [i for i, o in enumerate(obstacles) if o.shape != "box"]
-    if round_ids:
-        oa = np.array([obstacles[i].a for i in round_ids])
-        ob = np.array([obstacles[i].b for i in round_ids])
-        orad = np.array([obstacles[i].radius for i in round_ids])
-        bi, oi = np.divmod(np.arange(n_bodies * len(round_ids)), len(round_ids))
-        c1, c2 = closest_points_segments(a[bi], b[bi], oa[oi], ob[oi])
-        centre_distance = np.linalg.norm(c2 - c1, axis=1)
-        d = centre_distance - radius[bi] - orad[oi]
-        keep = d <= max_distance
-        bi, oi, c1, c2, d = bi[keep], oi[keep], c1[keep], c2[keep], d[keep]
-        # Where the segments cross, any direction away from the body's axis will do.
-        fallback = _unit(c2 - (a[bi] + b[bi]) / 2, np.array([0.0, 0.0, 1.0]))
-        n = _unit(c2 - c1, fallback)
-        rows.append((bi, np.array(round_ids)[oi], d, c1 + radius[bi, None] * n, c2 - orad[oi, None] * n, n))
+    by_shape: dict[str, list[int]] = {"sphere": [], "capsule": [], "box": []}
     for i, obstacle in enumerate(obstacles):
-        if obstacle.shape == "box":
-            rows.append(_box_pairs(a, b, radius, obstacle, i, max_distance))
-    if not rows:
+        by_shape[obstacle.shape].append(i)
+    parts = []
+    for shape, ids in by_shape.items():
+        if ids:
+            part = _PAIRS_OF[shape](ends, radius, [obstacles[i] for i in ids], max_distance)
+            part[1] = np.asarray(ids, int)[part[1]]  # index in the shape's list → index in ``obstacles``
+            parts.append(part)
+    if len(parts) == 1:
+        return Pairs(*parts[0])
+    if not parts:
         empty = np.zeros((0, 3))
         return Pairs(np.zeros(0, int), np.zeros(0, int), np.zeros(0), empty, empty, empty)
-    return Pairs(*(np.concatenate(parts) for parts in zip(*rows)))
+    return Pairs(*(np.concatenate(columns) for columns in zip(*parts)))
 
 
-def _box_pairs(a, b, radius, box: Obstacle, index: int, max_distance: float):
+def _sphere_pairs(ends, radius, spheres: list[Obstacle], max_distance: float) -> list:
+    """Every (capsule, sphere) pair in closed form: the closest point of a segment to a centre."""
+    centres = np.array([o.a for o in spheres])
+    sphere_radius = np.array([o.radius for o in spheres])
+    a, axis = ends[:, 0], ends[:, 1] - ends[:, 0]
+    to_centre = centres[None] - a[:, None]  # (B, O, 3)
+    s = np.einsum("bok,bk->bo", to_centre, axis) / np.maximum(np.einsum("bk,bk->b", axis, axis), 1e-12)[:, None]
+    s = np.minimum(np.maximum(s, 0.0), 1.0)
+    offset = to_centre - s[..., None] * axis[:, None]  # from the closest point on each axis to the centre
+    centre_distance = np.sqrt(np.einsum("bok,bok->bo", offset, offset))
+    d = centre_distance - radius[:, None] - sphere_radius[None]
+    bi, oi = np.nonzero(d <= max_distance)
+    c1 = a[bi] + s[bi, oi, None] * axis[bi]
+    return _surface_points(ends, radius, sphere_radius, bi, oi, c1, centres[oi], d[bi, oi], offset[bi, oi])
+
+
+def _capsule_pairs(ends, radius, capsules: list[Obstacle], max_distance: float) -> list:
+    """Every (capsule, capsule obstacle) pair: the closest points of two segments."""
+    obstacle_ends = np.array([(o.a, o.b) for o in capsules])
+    capsule_radius = np.array([o.radius for o in capsules])
+    bi, oi = np.divmod(np.arange(len(radius) * len(capsules)), len(capsules))
+    pair_ends = np.concatenate((ends[bi], obstacle_ends[oi]), axis=1)  # (K, 4, 3)
+    s, t = closest_points_segments(pair_ends)
+    c1 = pair_ends[:, 0] + s[:, None] * (pair_ends[:, 1] - pair_ends[:, 0])
+    c2 = pair_ends[:, 2] + t[:, None] * (pair_ends[:, 3] - pair_ends[:, 2])
+    offset = c2 - c1
+    d = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - radius[bi] - capsule_radius[oi]
+    keep = np.flatnonzero(d <= max_distance)
+    return _surface_points(ends, radius, capsule_radius, bi[keep], oi[keep], c1[keep], c2[keep], d[keep], offset[keep])
+
+
+def _surface_points(ends, radius, obstacle_radius, bi, oi, c1, c2, d, offset) -> list:
+    """Pairs columns from the closest points ``c1`` on robot axes and ``c2`` on obstacle axes.
+
+    Args:
+        bi, oi: (P,) the pairs' body and obstacle.
+        c1, c2: (P, 3) closest points of the axes [m]; ``offset`` = c2 − c1.
+        d: (P,) surface distance [m].
+    """
+    centre_distance = d + radius[bi] + obstacle_radius[oi]
+    crossing = centre_distance <= 1e-9
+    if crossing.any():  # the axes cross: any direction away from the body's axis will do
+        offset[crossing] = c2[crossing] - ends[bi[crossing]].mean(axis=1)
+        centre_distance[crossing] = np.linalg.norm(offset[crossing], axis=1)
+        degenerate = crossing & (centre_distance <= 1e-9)
+        offset[degenerate], centre_distance[degenerate] = (0.0, 0.0, 1.0), 1.0
+    n = offset / centre_distance[:, None]
+    return [bi, oi, d, c1 + radius[bi, None] * n, c2 - obstacle_radius[oi, None] * n, n]
+
+
+def _box_pairs(ends, radius, boxes: list[Obstacle], max_distance: float) -> list:
     """Capsule-to-box pairs through coal, after a bounding-sphere cull."""
+    a, b = ends[:, 0], ends[:, 1]
     mid = (a + b) / 2
-    reach = np.linalg.norm(b - a, axis=1) / 2 + radius + box.bounding_radius + max_distance
-    candidates = np.flatnonzero(np.linalg.norm(mid - box.center, axis=1) <= reach)
-    shape = coal.Box(*box.size)
-    box_tf = coal.Transform3s(box.rotation, box.center)
-    request, out = coal.DistanceRequest(), []
-    for body in candidates:
-        axis = b[body] - a[body]
-        length = float(np.linalg.norm(axis))
-        capsule = coal.Capsule(float(radius[body]), length)
-        rotation = _rotation_z_to(axis / length) if length > 1e-9 else np.eye(3)
-        result = coal.DistanceResult()
-        d = coal.distance(capsule, coal.Transform3s(rotation, mid[body]), shape, box_tf, request, result)
-        if d > max_distance:
-            continue
-        p1, p2 = result.getNearestPoint1(), result.getNearestPoint2()
-        n = result.normal if d <= 1e-9 else (p2 - p1) / d
-        out.append((body, d, p1, p2, np.asarray(n) / np.linalg.norm(n)))
+    out = []
+    for index, box in enumerate(boxes):
+        reach = np.linalg.norm(b - a, axis=1) / 2 + radius + box.bounding_radius + max_distance
+        candidates = np.flatnonzero(np.linalg.norm(mid - box.center, axis=1) <= reach)
+        shape = coal.Box(*box.size)
+        box_tf = coal.Transform3s(box.rotation, box.center)
+        request = coal.DistanceRequest()
+        for body in candidates:
+            axis = b[body] - a[body]
+            length = float(np.linalg.norm(axis))
+            capsule = coal.Capsule(float(radius[body]), length)
+            rotation = _rotation_z_to(axis / length) if length > 1e-9 else np.eye(3)
+            result = coal.DistanceResult()
+            d = coal.distance(capsule, coal.Transform3s(rotation, mid[body]), shape, box_tf, request, result)
+            if d > max_distance:
+                continue
+            p1, p2 = result.getNearestPoint1(), result.getNearestPoint2()
+            n = result.normal if d <= 1e-9 else (p2 - p1) / d
+            out.append((body, index, d, p1, p2, np.asarray(n) / np.linalg.norm(n)))
     if not out:
         empty = np.zeros((0, 3))
-        return np.zeros(0, int), np.zeros(0, int), np.zeros(0), empty, empty, empty
-    body, d, p1, p2, n = map(np.array, zip(*out))
-    return body, np.full(len(body), index), d, p1, p2, n
+        return [np.zeros(0, int), np.zeros(0, int), np.zeros(0), empty, empty, empty]
+    return [np.array(column) for column in zip(*out)]
+
+
+_PAIRS_OF = {"sphere": _sphere_pairs, "capsule": _capsule_pairs, "box": _box_pairs}
 
 
 def _rotation_z_to(direction: np.ndarray) -> np.ndarray:
@@ -226,12 +271,12 @@ def closest_gaze_point(p_ee: np.ndarray, eye: np.ndarray, gaze: np.ndarray, mode
         gaze: direction G2 − G1, any non-zero length.
         model: ``ray`` or ``line``.
     """
-    u = gaze / np.linalg.norm(gaze)
+    u = gaze / math.sqrt(gaze @ gaze)
     along = float((p_ee - eye) @ u)
     behind = model == "ray" and along < 0
     point = eye if behind else eye + along * u
     offset = p_ee - point
-    distance = float(np.linalg.norm(offset))
+    distance = math.sqrt(offset @ offset)
     if distance < 1e-12:
         return GazePoint(point, 0.0, np.zeros(3))
     n_h = offset / distance

@@ -1,14 +1,17 @@
-"""One period's kinematics: EE pose and Jacobian, manipulability and its derivatives.
+"""One period's kinematics: end-effector poses and Jacobians, manipulability and its derivatives.
 
-Everything a term needs about the robot at ``q`` is computed here once per period.
+Everything a term needs about the robot at ``q`` is computed here once per period; what only
+some terms need (m, ∇m) is computed on first use.
 """
 
 from __future__ import annotations
 
-from functools import cached_property
+from dataclasses import dataclass
+from functools import cache, cached_property
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv
 
 from solver.robot import RobotModel
 
@@ -20,32 +23,73 @@ def manipulability(J: np.ndarray) -> float:
     return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
 
-def jacobian_derivatives(J: np.ndarray) -> np.ndarray:
-    """∂J/∂q_i for a chain of revolute joints, from J alone (Haviland & Corke 2023).
+def _gram_solve(J: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """m and Y = (J Jᵀ)⁻¹ J = J⁺ᵀ from one Cholesky factorisation of J Jᵀ.
 
-    With J = [J_v; J_ω] at the EE in world axes, a = min(i, j), b = max(i, j):
-    ∂J_v,j/∂q_i = J_ω,a × J_v,b and ∂J_ω,j/∂q_i = J_ω,i × J_ω,j for i < j (else 0).
-    Columns of joints that do not move the EE are zero in J and stay zero here.
-
-    Returns:
-        (n, 6, n) array: entry [i] is ∂J/∂q_i.
+    m is the product of the factor's diagonal; (0, None) where J Jᵀ is not positive definite.
     """
-    n = J.shape[1]
-    Jv, Jw = J[:3].T, J[3:].T  # (n, 3) columns
-    idx = np.arange(n)
-    low, high = np.minimum.outer(idx, idx), np.maximum.outer(idx, idx)
-    dv = np.cross(Jw[low], Jv[high])  # (i, j, 3)
-    dw = np.cross(Jw[:, None, :], Jw[None, :, :]) * (idx[:, None] < idx[None, :])[..., None]
-    return np.concatenate([dv, dw], axis=2).transpose(0, 2, 1)
+    factor, Y, info = dposv(J @ J.T, J)
+    if info != 0:
+        return 0.0, None
+    return float(factor.diagonal().prod()), Y
 
 
-def manipulability_gradient(J: np.ndarray) -> np.ndarray:
-    """Exact ∇m: ∂m/∂q_i = m · trace(J⁺ ∂J/∂q_i) (FORMULATION §6, Park)."""
-    m = manipulability(J)
-    if m < 1e-12:
+# Rows of X = [J; Y]: v 0:3, ω 3:6, y_v 6:9, y_ω 9:12 (J_j = [v_j; ω_j], Y_j = [y_v,j; y_ω,j]).
+# The column-wise cross products v × y_v, ω × y_ω and y_v × ω, with a × b = a₊ b₋ − a₋ b₊
+# where ₊ and ₋ shift the components by +1 and −1, are X[_LEFT] * X[_RIGHT], halves subtracted.
+_SHIFT_UP, _SHIFT_DOWN = np.array([1, 2, 0]), np.array([2, 0, 1])
+_A_ROWS, _B_ROWS = np.array([[0], [3], [6]]), np.array([[6], [9], [3]])
+_LEFT = np.concatenate([(_A_ROWS + _SHIFT_UP).ravel(), (_A_ROWS + _SHIFT_DOWN).ravel()])
+_RIGHT = np.concatenate([(_B_ROWS + _SHIFT_DOWN).ravel(), (_B_ROWS + _SHIFT_UP).ravel()])
+
+
+@cache
+def _on_or_above_diagonal(n: int) -> np.ndarray:
+    """Mask [i, j] = j ≥ i."""
+    return np.triu(np.ones((n, n), bool))
+
+
+def manipulability_gradient(J: np.ndarray, m: float | None = None, Y: np.ndarray | None = None) -> np.ndarray:
+    """Exact ∇m: ∂m/∂q_i = m · trace(J⁺ ∂J/∂q_i) (FORMULATION §6, Park).
+
+    For a chain of revolute joints ∂J/∂q_i comes from J alone (Haviland & Corke 2023): with
+    column J_j = [v_j; ω_j] at the EE in world axes, ∂J_j/∂q_i = [ω_i × v_j; ω_i × ω_j] for
+    i ≤ j and [ω_j × v_i; 0] for i > j. With Y = J⁺ᵀ and the triple product the trace is
+
+        Σ_{j ≥ i} ω_i · (v_j × y_v,j + ω_j × y_ω,j) + Σ_{j < i} v_i · (y_v,j × ω_j),
+
+    two n×n products instead of the n×6×n tensor ∂J/∂q. Columns of joints that do not move
+    the EE are zero in J and contribute nothing.
+
+    Args:
+        J: 6×n EE Jacobian.
+        m, Y: m(J) and J⁺ᵀ, if the caller has them (from :func:`_gram_solve`).
+    """
+    if Y is None:
+        m, Y = _gram_solve(J)
+    if Y is None or m < 1e-12:
         return np.zeros(J.shape[1])
-    J_pinv = np.linalg.solve(J @ J.T, J).T  # (n, 6)
-    return m * np.einsum("cr,irc->i", J_pinv, jacobian_derivatives(J))
+    X = np.vstack((J, Y))
+    products = (X[_LEFT] * X[_RIGHT]).reshape(2, 3, 3, -1)
+    crosses = products[0] - products[1]  # (3 pairs, 3, n)
+    ahead = J[3:].T @ (crosses[0] + crosses[1])  # [i, j] = ω_i · (v_j × y_v,j + ω_j × y_ω,j)
+    behind = J[:3].T @ crosses[2]  # [i, j] = v_i · (y_v,j × ω_j)
+    return m * np.where(_on_or_above_diagonal(J.shape[1]), ahead, behind).sum(axis=1)
+
+
+@dataclass
+class EndEffector:
+    """One end-effector frame at the current configuration.
+
+    Attributes:
+        p: position [m].
+        R: rotation.
+        J: 6×n Jacobian, LOCAL_WORLD_ALIGNED at the frame's origin.
+    """
+
+    p: np.ndarray
+    R: np.ndarray
+    J: np.ndarray
 
 
 class KinematicState:
@@ -56,8 +100,11 @@ class KinematicState:
         q: configuration [rad].
 
     Attributes:
-        q, p_ee [m], R_ee, J (6×n, LOCAL_WORLD_ALIGNED at the EE), m.
-        capsule_a, capsule_b: (B, 3) robot collision capsule ends in the world [m].
+        q: the configuration [rad].
+        end_effectors: every frame of ``robot.ee_frames``, in that order.
+        p_ee [m], R_ee, J: the first end effector's (the one manipulability and gaze act on).
+        capsule_ends: (B, 2, 3) the ends a, b of every robot collision capsule in the world [m].
+        capsule_a, capsule_b: (B, 3) views of them.
     """
 
     def __init__(self, robot: RobotModel, q: np.ndarray):
@@ -65,17 +112,18 @@ class KinematicState:
         self.q = np.array(q, float)
         model, data = robot.model, robot.data
         pin.computeJointJacobians(model, data, self.q)
-        pin.updateFramePlacements(model, data)
-        pose = data.oMf[robot.ee_frame_id]
-        self.p_ee, self.R_ee = pose.translation.copy(), pose.rotation.copy()
-        self.J = pin.getFrameJacobian(model, data, robot.ee_frame_id, _LWA)
-        self.m = manipulability(self.J)
+        self.end_effectors = []
+        for frame_id in robot.ee_frame_ids:
+            pose = pin.updateFramePlacement(model, data, frame_id)
+            J = pin.getFrameJacobian(model, data, frame_id, _LWA)
+            self.end_effectors.append(EndEffector(pose.translation.copy(), pose.rotation.copy(), J))
+        first = self.end_effectors[0]
+        self.p_ee, self.R_ee, self.J = first.p, first.R, first.J
         self._J_world = data.J.copy()  # spatial axes at the world origin, for point Jacobians
-        caps = robot.capsules
-        rotations = np.array([data.oMi[c.joint].rotation for c in caps])
-        origins = np.array([data.oMi[c.joint].translation for c in caps])
-        self.capsule_a = origins + np.einsum("kij,kj->ki", rotations, np.array([c.a_joint for c in caps]))
-        self.capsule_b = origins + np.einsum("kij,kj->ki", rotations, np.array([c.b_joint for c in caps]))
+        joint_placements = np.array([M.np for M in data.oMi.tolist()])[robot.capsule_ends_joints, :3]
+        ends = np.einsum("kij,kj->ki", joint_placements, robot.capsule_ends_joint)  # (2B, 3)
+        self.capsule_ends = ends.reshape(-1, 2, 3)
+        self.capsule_a, self.capsule_b = self.capsule_ends[:, 0], self.capsule_ends[:, 1]
 
     def point_jacobians(self, joints: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Translational Jacobians J_p(q, p) of world points moving with given joints.
@@ -87,15 +135,26 @@ class KinematicState:
         Returns:
             (K, 3, n) array.
         """
-        Jv, Jw = self._J_world[:3].T, self._J_world[3:].T  # (n, 3)
-        # v_p = v_O + ω × p, with v_O the velocity of the point at the world origin.
-        Jp = Jv[None] - np.cross(points[:, None, :], Jw[None])  # (K, n, 3)
-        return Jp.transpose(0, 2, 1) * self.robot.supports[joints][:, None, :]
+        # v_p = v_O + ω × p = v_O − [p]× ω, with v_O the velocity of the point at the world origin.
+        skew = np.zeros((len(points), 3, 3))
+        skew[:, [2, 0, 1], [1, 2, 0]] = points
+        skew[:, [1, 2, 0], [2, 0, 1]] = -points
+        Jp = self._J_world[:3] - skew @ self._J_world[3:]  # (K, 3, n)
+        return Jp * self.robot.supports[joints][:, None, :]
+
+    @cached_property
+    def _gram(self) -> tuple[float, np.ndarray | None]:
+        return _gram_solve(self.J)
+
+    @property
+    def m(self) -> float:
+        """Manipulability index of the first end effector (FORMULATION §6)."""
+        return self._gram[0]
 
     @cached_property
     def manipulability_gradient(self) -> np.ndarray:
         """Exact ∇m [1/rad] (FORMULATION §6)."""
-        return manipulability_gradient(self.J)
+        return manipulability_gradient(self.J, *self._gram)
 
     def manipulability_at(self, q: np.ndarray) -> float:
         """m at another configuration, without touching this state's values."""

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,40 +44,40 @@ class Layout:
     def qd(self) -> slice:
         return self._columns["qd"]
 
-    def rows(self, count: int) -> np.ndarray:
-        """A (count, size) zero matrix for constraint rows."""
-        return np.zeros((count, self.size))
-
-    def cost(self) -> tuple[np.ndarray, np.ndarray]:
-        """A zero Hessian (size × size) and gradient (size)."""
-        return np.zeros((self.size, self.size)), np.zeros(self.size)
-
-    def box(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds that bound nothing."""
-        return np.full(self.size, -INFINITY), np.full(self.size, INFINITY)
-
 
 @dataclass
 class QpBlock:
-    """What one term adds to the QP; every field is optional.
+    """What one term adds to the QP, keyed by the layout's column names; every field is optional.
+
+    A piece is a matrix on the named columns, or a number standing for that times the identity.
 
     Attributes:
-        H, g: cost (size × size, size).
-        A, b: equality rows A Z = b.
-        C, u: inequality rows C Z ≤ u.
-        lower, upper: box bounds on Z.
+        H, g: cost pieces on the diagonal blocks {columns: (k, k) or number} and {columns: (k,)}.
+        A, b: equality rows A Z = b: {columns: (r, k) or number} and (r,).
+        C, u: inequality rows C Z ≤ u, likewise.
+        lower, upper: box bounds on Z {columns: (k,) or number}.
         info: what the term measured this period, for results and the app.
     """
 
-    H: np.ndarray | None = None
-    g: np.ndarray | None = None
-    A: np.ndarray | None = None
+    H: dict = field(default_factory=dict)
+    g: dict = field(default_factory=dict)
+    A: dict = field(default_factory=dict)
     b: np.ndarray | None = None
-    C: np.ndarray | None = None
+    C: dict = field(default_factory=dict)
     u: np.ndarray | None = None
-    lower: np.ndarray | None = None
-    upper: np.ndarray | None = None
+    lower: dict = field(default_factory=dict)
+    upper: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+
+
+def _add(matrix: np.ndarray, rows: slice, columns: slice, piece) -> None:
+    """matrix[rows, columns] += piece; a number stands for that times the identity."""
+    if isinstance(piece, (int, float)):  # on the block's diagonal, a strided view of the whole matrix
+        width = matrix.shape[1]
+        first = rows.start * width + columns.start
+        matrix.ravel()[first : first + (columns.stop - columns.start) * (width + 1) : width + 1] += piece
+    else:
+        matrix[rows, columns] += piece
 
 
 @dataclass
@@ -94,40 +95,62 @@ class QpProblem:
 
     @classmethod
     def stack(cls, layout: Layout, blocks: list[QpBlock]) -> QpProblem:
-        H, g = layout.cost()
-        lower, upper = layout.box()
+        """Fills zero matrices in place, each piece on its columns' slice: equality rows in block
+        order, then inequality rows, then the cost and the box."""
+        size = layout.size
+        H, g = np.zeros((size, size)), np.zeros(size)
+        lower, upper = np.full(size, -INFINITY), np.full(size, INFINITY)
+        equalities = [(block.A, block.b) for block in blocks if block.b is not None]
+        inequalities = [(block.C, block.u) for block in blocks if block.u is not None]
+        parts = equalities + inequalities
+        rhs = np.concatenate([vector for _, vector in parts]) if parts else np.zeros(0)
+        rows = np.zeros((len(rhs), size))
+        start = 0
+        for pieces, vector in parts:
+            span = slice(start, start + len(vector))
+            for name, piece in pieces.items():
+                _add(rows, span, layout[name], piece)
+            start = span.stop
         for block in blocks:
-            if block.H is not None:
-                H += block.H
-            if block.g is not None:
-                g += block.g
-            if block.lower is not None:
-                lower = np.maximum(lower, block.lower)
-            if block.upper is not None:
-                upper = np.minimum(upper, block.upper)
+            for name, piece in block.H.items():
+                _add(H, layout[name], layout[name], piece)
+            for name, piece in block.g.items():
+                g[layout[name]] += piece
+            for name, piece in block.lower.items():
+                bound = lower[layout[name]]
+                np.maximum(bound, piece, out=bound)
+            for name, piece in block.upper.items():
+                bound = upper[layout[name]]
+                np.minimum(bound, piece, out=bound)
+        n_eq = sum(len(vector) for _, vector in equalities)
+        return cls(H, g, rows[:n_eq], rhs[:n_eq], rows[n_eq:], rhs[n_eq:], lower, upper)
 
-        def rows(matrix: str, vector: str):
-            parts = [(getattr(b, matrix), getattr(b, vector)) for b in blocks if getattr(b, matrix) is not None]
-            if not parts:
-                return layout.rows(0), np.zeros(0)
-            return np.vstack([m for m, _ in parts]), np.concatenate([v for _, v in parts])
-
-        A, b = rows("A", "b")
-        C, u = rows("C", "u")
-        return cls(H, g, A, b, C, u, lower, upper)
+    def finite(self) -> bool:
+        """Whether the cost and every constraint row are finite (a NaN joint makes them NaN)."""
+        # One sum per array: NaN and ±inf propagate, and finite entries are far too small to overflow.
+        return math.isfinite(
+            sum(float(np.add.reduce(x, None)) for x in (self.H, self.g, self.A, self.b, self.C, self.u))
+        )
 
     def violation(self, z: np.ndarray) -> float:
         """Largest violation of any constraint by ``z`` (0 when feasible)."""
-        worst = [0.0, np.max(self.lower - z, initial=0.0), np.max(z - self.upper, initial=0.0)]
+        worst = [0.0, (self.lower - z).max(), (z - self.upper).max()]
         if len(self.b):
-            worst.append(np.max(np.abs(self.A @ z - self.b)))
+            worst.append(np.abs(self.A @ z - self.b).max())
         if len(self.u):
-            worst.append(np.max(self.C @ z - self.u, initial=0.0))
+            worst.append((self.C @ z - self.u).max())
         return float(max(worst))
+
+
+ROW_CHUNK = 4  # inequality rows are padded to a multiple of this (see QpSolver)
 
 
 class QpSolver:
     """Dense ProxQP, warm started from the previous period while the dimensions hold.
+
+    The number of obstacle rows changes as pairs come within d_i and leave; so that this does
+    not force a cold start, the inequality rows are padded with empty ones (0 ≤ +∞) up to a
+    capacity that only grows, in chunks of :data:`ROW_CHUNK`.
 
     Args:
         eps_abs: absolute tolerance of ProxQP.
@@ -147,24 +170,30 @@ class QpSolver:
         weights can change by orders of magnitude between periods, FORMULATION §5), it
         solves again from a cold start before giving up.
         """
-        dims = (len(problem.g), len(problem.b), len(problem.u))
+        size, n_eq, n_in = len(problem.g), len(problem.b), len(problem.u)
+        warm = self._dims is not None and self._dims[:2] == (size, n_eq) and n_in <= self._dims[2]
+        capacity = self._dims[2] if warm else -(-n_in // ROW_CHUNK) * ROW_CHUNK
+        C, u = problem.C, problem.u
+        if n_in < capacity:
+            C = np.vstack((C, np.zeros((capacity - n_in, size))))
+            u = np.concatenate((u, np.full(capacity - n_in, INFINITY)))
         data = (
             problem.H,
             problem.g,
             problem.A,
             problem.b,
-            problem.C,
-            np.full(dims[2], -INFINITY),
-            problem.u,
+            C,
+            np.full(capacity, -INFINITY),
+            u,
             problem.lower,
             problem.upper,
         )
-        if dims == self._dims:
+        if warm:
             self._qp.update(*data)
             self._qp.solve()
             if self._solved():
                 return self._qp.results.x.copy()
-        self._qp = proxqp.dense.QP(*dims, True)
+        self._qp = proxqp.dense.QP(size, n_eq, capacity, True)
         self._qp.settings.eps_abs = self.eps_abs
         self._qp.settings.eps_rel = 0.0
         self._qp.settings.max_iter = self.max_iter
@@ -174,7 +203,7 @@ class QpSolver:
         if not self._solved():
             self._dims = None
             return None
-        self._dims = dims
+        self._dims = (size, n_eq, capacity)
         return self._qp.results.x.copy()
 
     def _solved(self) -> bool:

@@ -1,6 +1,6 @@
 """Robot models: a URDF arm reduced to its controlled joints.
 
-A :class:`RobotModel` holds the reduced Pinocchio model, the end-effector frame and the
+A :class:`RobotModel` holds the reduced Pinocchio model, its end-effector frames and the
 collision bodies that the controlled joints move, each as a capsule (FORMULATION §4: a
 capsule around a cylinder is a conservative stand-in, it never reports a larger distance).
 """
@@ -82,7 +82,8 @@ class RobotModel:
         urdf_path: the URDF file.
         package_dirs: folders that ``package://`` URIs resolve against.
         joint_names: the controlled joints, in the order of ``q``.
-        ee_frame: the end-effector frame name.
+        ee_frames: the end-effector frames; every one is tracked (FORMULATION §1), the first
+            is also the one the manipulability and gaze terms act on (§6, §7).
         collision_urdf_path: a URDF with simpler collision geometry, if any.
         urdf_label: how results name the URDF (a path relative to the package share).
 
@@ -96,10 +97,11 @@ class RobotModel:
         urdf_path: Path,
         package_dirs: list[Path],
         joint_names: list[str],
-        ee_frame: str,
+        ee_frames: list[str],
         collision_urdf_path: Path | None = None,
         urdf_label: str | None = None,
         m_max: float | None = None,
+        a_max: np.ndarray | None = None,
     ):
         self.name = name
         self.urdf_path = Path(urdf_path)
@@ -120,16 +122,22 @@ class RobotModel:
         self.joint_names = list(self.model.names[1:])
         if self.joint_names != list(joint_names):
             raise ModelError(f"joints {joint_names} are not in kinematic order {self.joint_names}")
-        if not self.model.existFrame(ee_frame):
-            frames = ", ".join(f.name for f in self.model.frames)
-            raise ModelError(f"unknown end-effector frame {ee_frame!r}; the model has: {frames}")
-        self.ee_frame = ee_frame
-        self.ee_frame_id = self.model.getFrameId(ee_frame)
+        for frame in ee_frames:
+            if not self.model.existFrame(frame):
+                frames = ", ".join(f.name for f in self.model.frames)
+                raise ModelError(f"unknown end-effector frame {frame!r}; the model has: {frames}")
+        self.ee_frames = list(ee_frames)
+        self.ee_frame_ids = [self.model.getFrameId(frame) for frame in ee_frames]
+        self.ee_frame, self.ee_frame_id = self.ee_frames[0], self.ee_frame_ids[0]
         self.capsules = [capsule_around(g) for g in geometry.geometryObjects if g.parentJoint > 0]
         if not self.capsules:
             raise ModelError(f"no collision geometry moves with joints {joint_names}")
         self.capsule_joints = np.array([c.joint for c in self.capsules])
         self.capsule_radii = np.array([c.radius for c in self.capsules])
+        # Every capsule end in its joint's frame, homogeneous: a and b of each capsule in turn (2B, 4).
+        ends = np.array([end for c in self.capsules for end in (c.a_joint, c.b_joint)])
+        self.capsule_ends_joint = np.hstack([ends, np.ones((len(ends), 1))])
+        self.capsule_ends_joints = np.repeat(self.capsule_joints, 2)
         # supports[j, i]: joint i (velocity index) moves joint j's body.
         self.supports = np.zeros((self.model.njoints, self.model.nv))
         for j in range(1, self.model.njoints):
@@ -138,6 +146,8 @@ class RobotModel:
         self.q_min = self.model.lowerPositionLimit.copy()
         self.q_max = self.model.upperPositionLimit.copy()
         self.v_max = self.model.velocityLimit.copy()
+        # Without a datasheet value, a joint reaches its speed limit in a quarter of a second.
+        self.a_max = np.asarray(a_max, float) if a_max is not None else 4.0 * self.v_max
         self.m_max = m_max
 
     @property

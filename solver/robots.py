@@ -30,34 +30,51 @@ class RobotSpec:
 
     Attributes:
         urdf: path below the example-robot-data share folder.
-        joints: controlled joints.
-        ee_frame: end-effector frame.
+        joints: controlled joints, in the URDF's kinematic order.
+        ee_frames: end-effector frames; the first carries the manipulability and gaze terms.
         collision_urdf: a URDF with simpler collision shapes, if the main one has meshes.
         q_home: an asymmetric start pose inside the limits [rad] (FORMULATION §9).
+        a_max: acceleration limits [rad/s²] (issue 5); None: 4·v_max.
     """
 
     urdf: str
     joints: tuple[str, ...]
-    ee_frame: str
+    ee_frames: tuple[str, ...]
     q_home: tuple[float, ...]
     collision_urdf: str | None = None
+    a_max: tuple[float, ...] | None = None
 
 
 _BAXTER = "robots/baxter_description/urdf/baxter.urdf"
 _ARM = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+_RIGHT_HOME = (0.3, -0.4, -0.8, 1.2, 0.5, 1.0, 0.0)
+_LEFT_HOME = (-0.3, -0.4, 0.8, 1.2, -0.5, 1.0, 0.0)
+# Baxter publishes no acceleration limits. These reach v_max in 75-80 ms, well above the
+# joint-limit damper's default deceleration (ξ_q·v_max/(ρ_i − ρ_s) ≈ 8.3 and 22 rad/s²) and
+# enough for relaxation's return to the path (s2-singularity still ends on its goal).
+_BAXTER_A_MAX = (20.0, 20.0, 20.0, 20.0, 50.0, 50.0, 50.0)
 BUILT_IN: dict[str, RobotSpec] = {
     "baxter_right": RobotSpec(
-        _BAXTER, tuple(f"right_{j}" for j in _ARM), "right_gripper", (0.3, -0.4, -0.8, 1.2, 0.5, 1.0, 0.0)
+        _BAXTER, tuple(f"right_{j}" for j in _ARM), ("right_gripper",), _RIGHT_HOME, a_max=_BAXTER_A_MAX
     ),
     "baxter_left": RobotSpec(
-        _BAXTER, tuple(f"left_{j}" for j in _ARM), "left_gripper", (-0.3, -0.4, 0.8, 1.2, -0.5, 1.0, 0.0)
+        _BAXTER, tuple(f"left_{j}" for j in _ARM), ("left_gripper",), _LEFT_HOME, a_max=_BAXTER_A_MAX
+    ),
+    # Both arms, both hands tracked; manipulability and gaze act on the right hand.
+    "baxter_both": RobotSpec(
+        _BAXTER,
+        tuple(f"{side}_{j}" for side in ("left", "right") for j in _ARM),
+        ("right_gripper", "left_gripper"),
+        _LEFT_HOME + _RIGHT_HOME,
+        a_max=_BAXTER_A_MAX * 2,
     ),
     "panda": RobotSpec(
         "robots/panda_description/urdf/panda.urdf",
         tuple(f"panda_joint{i}" for i in range(1, 8)),
-        "panda_hand",
+        ("panda_hand",),
         (0.2, -0.3, 0.1, -2.0, 0.1, 1.8, 0.6),
         collision_urdf="robots/panda_description/urdf/panda_collision.urdf",
+        a_max=(15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0),  # Franka's datasheet
     ),
 }
 
@@ -96,10 +113,11 @@ def load_robot(name: str) -> RobotModel:
         data / spec.urdf,
         [share],
         list(spec.joints),
-        spec.ee_frame,
+        list(spec.ee_frames),
         collision_urdf_path=data / spec.collision_urdf if spec.collision_urdf else None,
         urdf_label=f"example-robot-data/{spec.urdf}",
         m_max=cached_m_max().get(name),
+        a_max=spec.a_max,
     )
     if robot.m_max is None:
         robot.m_max = compute_m_max(robot)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from solver.controller import Controller
+from solver.controller import FALLBACK_STATUSES, Controller
 from solver.geometry import Obstacle, closest_gaze_point
 from solver.kinematics import KinematicState
 from solver.scenario import Scenario
@@ -45,8 +45,9 @@ def run(scenario: Scenario) -> dict[str, Any]:
     robot, dt = scenario.robot, scenario.dt
     controller = Controller(robot, dt, scenario.term_values())
     q = scenario.q0
-    start = robot.ee_pose(q)
-    trajectory = trajectory_from_spec(start, scenario.data["trajectory"])
+    # Every end effector follows the trajectory from its own start pose (SCENARIO.md: offsets).
+    starts = [pin.SE3(ee.R, ee.p) for ee in KinematicState(robot, q).end_effectors]
+    trajectory, *others = (trajectory_from_spec(start, scenario.data["trajectory"]) for start in starts)
     steps = int(round(trajectory.duration / dt))
     obstacles = [Obstacle.from_dict(o) for o in scenario.data["obstacles"]]
     human = human_of(scenario)
@@ -68,19 +69,25 @@ def run(scenario: Scenario) -> dict[str, Any]:
         )
     }
     hessian_clipped = 0
+    # The trajectory's own clock: it runs at the pace the singularity guard allows (1 unless
+    # the arm nears a singularity), so ref_position[k] is the pose the controller followed.
+    clock, pace = 0.0, 1.0
     for k in range(steps + 1):
         t = k * dt
-        reference = trajectory.sample(t)
+        reference = trajectory.sample(clock)
         if k < steps:
+            step_to = clock + pace * dt
             period = Period(
-                t=t,
+                t=clock,
                 dt=dt,
                 duration=trajectory.duration,
-                target=trajectory.sample(t + dt),
+                target=trajectory.sample(step_to),
                 obstacles=obstacles,
                 human=human,
+                other_targets=tuple(other.sample(step_to) for other in others),
             )
             command = controller.step(q, period)
+            clock, pace = step_to, command.time_scale
             state, qd = command.state, command.qd
             hessian_clipped += command.info.get("hessian_clipped", 0) > 0
             rows["solve_time_us"].append(command.solve_time_us)
@@ -99,7 +106,7 @@ def run(scenario: Scenario) -> dict[str, Any]:
         rows["gaze_distance"].append(metrics.gaze_distance)
         rows["min_obstacle_distance"].append(metrics.min_obstacle_distance)
         q = q + dt * qd
-        obstacles = [o.moved(dt) for o in obstacles]
+        obstacles = [o.moved(dt) if o.velocity.any() else o for o in obstacles]
     return _result(scenario, rows, hessian_clipped)
 
 
@@ -118,7 +125,8 @@ def _result(scenario: Scenario, rows: dict[str, list], hessian_clipped: int) -> 
         "final_position_error": float(errors[-1]),
         "min_obstacle_distance": float(min(distances)) if distances else None,
         "mean_gaze_distance": float(np.mean(gaze)) if gaze else None,
-        "fallbacks": sum(s != "ok" for s in rows["status"]),
+        "fallbacks": sum(s in FALLBACK_STATUSES for s in rows["status"]),
+        "guard_periods": sum(s.startswith("singularity") for s in rows["status"]),
         "median_solve_time_us": float(np.median(rows["solve_time_us"][:-1])) if len(rows["t"]) > 1 else 0.0,
         "hessian_clipped_periods": hessian_clipped,
     }

@@ -107,8 +107,22 @@ def _duration(value: Any, field: str) -> float:
     return number(value, field, high=MAX_DURATION, above=0.0)
 
 
-def validate_trajectory(value: Any) -> dict:
-    """A ``trajectory`` section, checked: either goal and duration, or waypoints."""
+def validate_trajectory(value: Any, end_effectors: int = 1) -> dict:
+    """A ``trajectory`` section, checked: either goal and duration, or waypoints.
+
+    A robot with several end effectors moves each by the same offsets from its own start, so
+    its goals must be offsets.
+    """
+    trajectory = _trajectory(value)
+    goals = [w["goal"] for w in trajectory.get("waypoints", [trajectory])]
+    for i, goal in enumerate(goals):
+        if end_effectors > 1 and "offset" not in goal:
+            where = f"trajectory.waypoints[{i}].goal" if "waypoints" in trajectory else "trajectory.goal"
+            raise ScenarioError(where, f"expected an offset: the robot has {end_effectors} end effectors")
+    return trajectory
+
+
+def _trajectory(value: Any) -> dict:
     field = "trajectory"
     if isinstance(value, dict) and "waypoints" in value:
         _object(value, field, {"waypoints"}, {"duration"})
@@ -214,7 +228,7 @@ def validate(data: Any) -> Scenario:
         "robot": robot.name,
         "q0": q0,
         "dt": number(data.get("dt", 0.01), "dt", high=1.0, above=0.0),
-        "trajectory": validate_trajectory(data["trajectory"]),
+        "trajectory": validate_trajectory(data["trajectory"], len(robot.ee_frames)),
         "obstacles": validate_obstacles(data.get("obstacles", [])),
     }
     for cls in TERM_CLASSES:

@@ -23,8 +23,8 @@ def period_for(robot, q, offset=(0.0, 0.0, 0.0), **kwargs):
     return Period(t=1.0, dt=0.01, duration=2.0, target=target, **kwargs)
 
 
-def assert_safe(robot, controller, q, command):
-    lower, upper = controller.joint_limits.bounds(command.state, 0.01)
+def assert_safe(robot, controller, q, command, previous=np.zeros(7)):
+    lower, upper = controller.joint_limits.bounds(command.state, 0.01, previous)
     assert np.all(np.isfinite(command.qd))
     assert np.all(command.qd >= lower) and np.all(command.qd <= upper)
     assert np.all(np.abs(command.qd) <= robot.v_max)
@@ -40,9 +40,21 @@ def test_no_task_gives_zero_velocity(arm):
 def test_tracking_moves_the_hand_toward_the_target(arm):
     controller = Controller(arm)
     q = np.array(Q_HOME)
-    command = controller.step(q, period_for(arm, q, offset=(0.0, 0.0, 0.001)))
+    command = controller.step(q, period_for(arm, q, offset=(0.0, 0.0, 0.0001)))  # 1 cm/s from rest
+    assert command.status == "ok"
     moved = arm.ee_pose(q + 0.01 * command.qd).translation - arm.ee_pose(q).translation
-    np.testing.assert_allclose(moved, [0, 0, 0.001], atol=1e-5)
+    np.testing.assert_allclose(moved, [0, 0, 0.0001], atol=1e-6)
+
+
+def test_commands_never_jump_beyond_the_acceleration_limit(arm):
+    controller = Controller(arm)
+    q = np.array(Q_HOME)
+    previous = np.zeros(7)
+    for _ in range(20):  # a step of 5 cm asked at once: the arm speeds up gradually instead
+        command = controller.step(q, period_for(arm, q, offset=(0.0, 0.0, 0.05)))
+        assert np.all(np.abs(command.qd - previous) <= arm.a_max * 0.01 + 1e-12)
+        previous, q = command.qd, q + 0.01 * command.qd
+    assert np.abs(previous).max() > 0.5 * arm.a_max.min() * 0.01 * 10
 
 
 def test_unreachable_step_falls_back_to_relaxation(arm):
@@ -98,9 +110,11 @@ def test_command_at_a_joint_limit_never_steps_past_it(arm):
     controller = Controller(arm)
     q = np.array(Q_HOME)
     q[3] = arm.q_min[3]  # elbow on its lower limit
+    previous = np.zeros(7)
     for offset in [(0.0, 0.0, 0.005), (0.0, 0.0, -0.005), (0.005, 0.005, 0.0)]:
         command = controller.step(q, period_for(arm, q, offset=offset))
-        assert_safe(arm, controller, q, command)
+        assert_safe(arm, controller, q, command, previous)
+        previous = command.qd
         assert q[3] + 0.01 * command.qd[3] >= arm.q_min[3]
 
 

@@ -6,7 +6,6 @@ import pytest
 from solver.geometry import Obstacle, closest_gaze_point
 from solver.kinematics import (
     KinematicState,
-    jacobian_derivatives,
     manipulability,
     manipulability_hessian,
     numeric_manipulability_gradient,
@@ -31,11 +30,37 @@ def central_difference(f, q, h=1e-6):
     return np.array([(f(q + e) - f(q - e)) / (2 * h) for e in np.eye(len(q)) * h])
 
 
+def jacobian_derivatives(J: np.ndarray) -> np.ndarray:
+    """∂J/∂q_i for a chain of revolute joints, from J alone (Haviland & Corke 2023), as a tensor.
+
+    With J = [J_v; J_ω] at the EE in world axes, a = min(i, j), b = max(i, j):
+    ∂J_v,j/∂q_i = J_ω,a × J_v,b and ∂J_ω,j/∂q_i = J_ω,i × J_ω,j for i < j (else 0).
+
+    Returns:
+        (n, 6, n) array: entry [i] is ∂J/∂q_i.
+    """
+    n = J.shape[1]
+    Jv, Jw = J[:3].T, J[3:].T  # (n, 3) columns
+    idx = np.arange(n)
+    low, high = np.minimum.outer(idx, idx), np.maximum.outer(idx, idx)
+    dv = np.cross(Jw[low], Jv[high])  # (i, j, 3)
+    dw = np.cross(Jw[:, None, :], Jw[None, :, :]) * (idx[:, None] < idx[None, :])[..., None]
+    return np.concatenate([dv, dw], axis=2).transpose(0, 2, 1)
+
+
 def test_jacobian_derivatives_match_differences(robot):
     for q in configurations(robot)[:5]:
         analytic = jacobian_derivatives(KinematicState(robot, q).J)
         numeric = central_difference(lambda x: KinematicState(robot, x).J, q)
         np.testing.assert_allclose(analytic, numeric, atol=1e-6)
+
+
+def test_manipulability_gradient_is_the_trace_formula(robot):
+    """The solver's O(n²) regrouping equals m · trace(J⁺ ∂J/∂q_i) on the ∂J/∂q tensor (FORMULATION §6)."""
+    for q in configurations(robot)[:5]:
+        state = KinematicState(robot, q)
+        reference = state.m * np.einsum("cr,irc->i", np.linalg.pinv(state.J), jacobian_derivatives(state.J))
+        np.testing.assert_allclose(state.manipulability_gradient, reference, rtol=1e-10, atol=1e-12)
 
 
 def test_manipulability_gradient_matches_differences(robot):

@@ -6,9 +6,10 @@ from solver.terms.joint_limits import JointLimits
 from solver.terms.manipulability import Manipulability
 from solver.terms.obstacles import ObstacleAvoidance
 from solver.terms.relaxation import Relaxation
+from solver.terms.singularity import SingularityGuard
 from solver.terms.tracking import Tracking
 
-TERM_CLASSES = (Tracking, JointLimits, ObstacleAvoidance, Relaxation, Manipulability, Gaze)
+TERM_CLASSES = (Tracking, JointLimits, ObstacleAvoidance, Relaxation, Manipulability, Gaze, SingularityGuard)
 
 __all__ = [
     "TERM_CLASSES",
@@ -19,6 +20,7 @@ __all__ = [
     "ObstacleAvoidance",
     "Period",
     "Relaxation",
+    "SingularityGuard",
     "Term",
     "Tracking",
 ]

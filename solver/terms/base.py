@@ -30,12 +30,16 @@ class Period:
         t: time since the start of the current trajectory [s].
         dt: control period T [s].
         duration: T_f of the current trajectory [s].
-        target: the reference pose r(t + T).
+        target: the reference pose r(t + T) of the (first) end effector.
         obstacles: the obstacles now.
         human: the person, or None.
         q_weight: the joint-velocity cost weight (Q = q_weight·I).
         force_relaxation: set by the fallback ladder (FORMULATION §8).
         secondary: False when the fallback ladder has dropped the secondary objectives.
+        other_targets: r(t + T) of the robot's other end effectors (``robot.ee_frames[1:]``).
+        task_scale: factor on ṙ, lowered by the fallback ladder (issue 5).
+        qd_lower, qd_upper: the period's box on qd (joint limits and acceleration), set by the
+            controller once per period.
     """
 
     t: float
@@ -47,6 +51,15 @@ class Period:
     q_weight: float = 1.0
     force_relaxation: bool = False
     secondary: bool = True
+    other_targets: tuple[pin.SE3, ...] = ()
+    task_scale: float = 1.0
+    qd_lower: np.ndarray | None = None
+    qd_upper: np.ndarray | None = None
+
+    @property
+    def tasks(self) -> int:
+        """How many end effectors are tracked."""
+        return 1 + len(self.other_targets)
 
 
 class Term:

@@ -43,16 +43,22 @@ class Gaze(Term):
             return None
         v, dt = self.values, period.dt
         gaze = closest_gaze_point(state.p_ee, period.human.eye, period.human.gaze, v["model"])
-        row = np.zeros(layout.size)
-        column = layout["gaze"]
-        row[layout.qd], row[column] = dt * (gaze.row @ state.J[:3]), -1.0
-        H, g = layout.cost()
-        lower, upper = layout.box()
+        row = {"qd": dt * (gaze.row @ state.J[:3])[None], "gaze": -1.0}
         info = {"gaze_point": gaze.point, "gaze_distance": gaze.distance}
         if v["approach"] == "linear":
-            g[column] = v["beta"]
-            lower[column], upper[column] = -gaze.distance, SLACK_BOUND
-            return QpBlock(g=g, C=row[None], u=np.zeros(1), lower=lower, upper=upper, info=info)
-        H[column, column] = v["beta"]
-        lower[column], upper[column] = 0.0, SLACK_BOUND
-        return QpBlock(H=H, A=row[None], b=np.array([-gaze.distance]), lower=lower, upper=upper, info=info)
+            return QpBlock(
+                g={"gaze": v["beta"]},
+                C=row,
+                u=np.zeros(1),
+                lower={"gaze": -gaze.distance},
+                upper={"gaze": SLACK_BOUND},
+                info=info,
+            )
+        return QpBlock(
+            H={"gaze": v["beta"]},
+            A=row,
+            b=np.array([-gaze.distance]),
+            lower={"gaze": 0.0},
+            upper={"gaze": SLACK_BOUND},
+            info=info,
+        )

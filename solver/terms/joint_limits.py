@@ -10,6 +10,8 @@ from solver.params import Parameter
 from solver.qp import Layout, QpBlock
 from solver.terms.base import Period, Term
 
+_TOWARD = np.array([[1.0], [-1.0]])  # signs turning q − (q_min, q_max) into the margins to each limit
+
 
 def velocity_box(q, q_min, q_max, v_max, rho_i, rho_s, xi, dt):
     """Bounds on qd that slow every joint to rest at ρ_s from its limit (FORMULATION §3).
@@ -26,18 +28,14 @@ def velocity_box(q, q_min, q_max, v_max, rho_i, rho_s, xi, dt):
     Returns:
         (lower, upper) [rad/s].
     """
-    to_min, to_max = q - q_min, q_max - q
-    damped_low = -xi * (to_min - rho_s) / (rho_i - rho_s)
-    damped_high = xi * (to_max - rho_s) / (rho_i - rho_s)
-    lower = np.where(to_min < rho_i, np.maximum(-v_max, damped_low), -v_max)
-    upper = np.where(to_max < rho_i, np.minimum(v_max, damped_high), v_max)
-    lower = np.maximum(lower, -to_min / dt)
-    upper = np.minimum(upper, to_max / dt)
-    return np.minimum(lower, 0.0), np.maximum(upper, 0.0)
+    margin = (q - np.array((q_min, q_max))) * _TOWARD  # (2, n): to the lower limit, to the upper one
+    speed = np.where(margin < rho_i, np.minimum(v_max, xi / (rho_i - rho_s) * (margin - rho_s)), v_max)
+    speed = np.maximum(np.minimum(speed, margin / dt), 0.0)  # the largest speed toward each limit
+    return -speed[0], speed[1]
 
 
 class JointLimits(Term):
-    """The velocity damper as a box on qd."""
+    """The velocity damper and the acceleration limit as a box on qd."""
 
     section = "joint_limits"
     doc = "Slow each joint to rest at the safety margin ρ_s from its limit, starting at ρ_i."
@@ -54,12 +52,16 @@ class JointLimits(Term):
                 f"must be below joint_limits.rho_i (got rho_s={values['rho_s']}, rho_i={values['rho_i']})",
             )
 
-    def bounds(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """The box on qd at ``state`` (also what every command is clipped to)."""
+    def bounds(self, state: KinematicState, dt: float, previous_qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The period's box on qd: the velocity damper, then the acceleration limit.
+
+        |qd − previous_qd| ≤ a_max·T holds wherever it does not conflict with the position
+        and velocity limits, which win (issue 5). Every command is clipped to this box.
+        """
         robot, v = state.robot, self.values
-        return velocity_box(state.q, robot.q_min, robot.q_max, robot.v_max, v["rho_i"], v["rho_s"], v["xi"], dt)
+        lower, upper = velocity_box(state.q, robot.q_min, robot.q_max, robot.v_max, v["rho_i"], v["rho_s"], v["xi"], dt)
+        step = robot.a_max * dt
+        return np.clip(previous_qd - step, lower, upper), np.clip(previous_qd + step, lower, upper)
 
     def block(self, state: KinematicState, period: Period, layout: Layout) -> QpBlock:
-        lower, upper = layout.box()
-        lower[layout.qd], upper[layout.qd] = self.bounds(state, period.dt)
-        return QpBlock(lower=lower, upper=upper)
+        return QpBlock(lower={"qd": period.qd_lower}, upper={"qd": period.qd_upper})

@@ -68,17 +68,15 @@ class Manipulability(Term):
             return None
         v, dt = self.values, period.dt
         alpha, grad = v["alpha"], self.gradient(state)
-        H, g = layout.cost()
-        info = {}
         if v["approach"] == "quadratic":
-            column = layout["manipulability"]
-            A = layout.rows(1)
-            A[0, layout.qd], A[0, column] = dt * grad, -1.0
-            H[column, column] = alpha
-            g[column] = -alpha * state.robot.m_max
-            return QpBlock(H=H, g=g, A=A, b=np.array([-state.m]))
-        g[layout.qd] = -alpha * dt * grad
+            return QpBlock(
+                H={"manipulability": alpha},
+                g={"manipulability": -alpha * state.robot.m_max},
+                A={"qd": dt * grad[None], "manipulability": -1.0},
+                b=np.array([-state.m]),
+            )
+        block = QpBlock(g={"qd": -alpha * dt * grad})
         if v["order"] == 2:
             H_m = manipulability_hessian(state.robot, state.q, v["gradient"])
-            H[layout.qd, layout.qd], info["hessian_clipped"] = convex_second_order(H_m, alpha, dt, period.q_weight)
-        return QpBlock(H=H, g=g, info=info)
+            block.H["qd"], block.info["hessian_clipped"] = convex_second_order(H_m, alpha, dt, period.q_weight)
+        return block

@@ -14,7 +14,7 @@ from solver.terms.base import Period, Term
 
 def robot_pairs(state: KinematicState, obstacles, max_distance: float) -> Pairs:
     """(body, obstacle) pairs of the robot at ``state`` closer than ``max_distance`` [m]."""
-    return capsule_pairs(state.capsule_a, state.capsule_b, state.robot.capsule_radii, obstacles, max_distance)
+    return capsule_pairs(state.capsule_ends, state.robot.capsule_radii, obstacles, max_distance)
 
 
 class ObstacleAvoidance(Term):
@@ -46,8 +46,7 @@ class ObstacleAvoidance(Term):
             return QpBlock(info={"pairs": pairs})
         joints = state.robot.capsule_joints[pairs.body]
         Jp = state.point_jacobians(joints, pairs.p_robot)  # (P, 3, n)
-        C = layout.rows(len(pairs))
-        C[:, layout.qd] = np.einsum("pi,pin->pn", pairs.normal, Jp)
+        rows = np.einsum("pi,pin->pn", pairs.normal, Jp)
         v2 = np.array([period.obstacles[i].velocity for i in pairs.obstacle])
         u = v["xi"] * (pairs.distance - v["d_s"]) / (v["d_i"] - v["d_s"]) + np.einsum("pi,pi->p", pairs.normal, v2)
-        return QpBlock(C=C, u=u, info={"pairs": pairs})
+        return QpBlock(C={"qd": rows}, u=u, info={"pairs": pairs})

@@ -36,7 +36,10 @@ def stiffness(t: float, duration: float, t_rho: float, q_low: float, q_high: flo
 
 
 class Relaxation(Term):
-    """Cost ½ f_e(t) ‖δ‖², bounds |δ| ≤ δ⁺; the tracking rows become J qd + δ = ṙ."""
+    """Cost ½ f_e(t) ‖δ‖², bounds |δ| ≤ δ⁺; the tracking rows become J qd + δ = ṙ.
+
+    With several end effectors δ has six rows per end effector, each bounded by the same δ⁺.
+    """
 
     section = "relaxation"
     doc = "Let the end effector leave the path in mid-trajectory and come back to it by the end."
@@ -70,7 +73,7 @@ class Relaxation(Term):
 
     def reserve(self, period: Period, layout: Layout) -> None:
         if self.active(period):
-            layout.add("relaxation", 6)
+            layout.add("relaxation", 6 * period.tasks)
 
     def weight(self, period: Period) -> float:
         """Q_δ's diagonal this period (FORMULATION §5)."""
@@ -82,10 +85,5 @@ class Relaxation(Term):
     def block(self, state: KinematicState, period: Period, layout: Layout) -> QpBlock | None:
         if not self.active(period):
             return None
-        columns = layout["relaxation"]
-        H, _ = layout.cost()
-        H[columns, columns] = self.weight(period) * np.eye(6)
-        lower, upper = layout.box()
-        bound = FALLBACK_BOUND if period.force_relaxation else np.asarray(self.values["bound"])
-        lower[columns], upper[columns] = -bound, bound
-        return QpBlock(H=H, lower=lower, upper=upper)
+        bound = FALLBACK_BOUND if period.force_relaxation else np.array(self.values["bound"] * period.tasks)
+        return QpBlock(H={"relaxation": self.weight(period)}, lower={"relaxation": -bound}, upper={"relaxation": bound})

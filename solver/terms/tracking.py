@@ -5,21 +5,24 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from solver.kinematics import KinematicState
+from solver.kinematics import EndEffector, KinematicState
 from solver.params import Parameter
 from solver.qp import Layout, QpBlock
 from solver.terms.base import Period, Term
 
 
-def task_velocity(state: KinematicState, target: pin.SE3, dt: float) -> np.ndarray:
+def task_velocity(ee: EndEffector, target: pin.SE3, dt: float) -> np.ndarray:
     """ṙ = [(P_d − P_e)/T; log(R_d R_eᵀ)/T]: reach the next sample from where the EE is."""
-    v = (target.translation - state.p_ee) / dt
-    w = pin.log3(target.rotation @ state.R_ee.T) / dt
+    v = (target.translation - ee.p) / dt
+    w = pin.log3(target.rotation @ ee.R.T) / dt
     return np.concatenate([v, w])
 
 
 class Tracking(Term):
-    """J qd = ṙ (− δ with relaxation), with the joint-velocity cost ½ qdᵀ Q qd."""
+    """J qd = ṙ (− δ with relaxation), with the joint-velocity cost ½ qdᵀ Q qd.
+
+    A robot with several end effectors stacks their rows, in the order of ``robot.ee_frames``.
+    """
 
     section = ""
     doc = "Follow the offline trajectory exactly; Q = q_weight·I weighs joint velocities."
@@ -28,10 +31,13 @@ class Tracking(Term):
     ]
 
     def block(self, state: KinematicState, period: Period, layout: Layout) -> QpBlock:
-        H, _ = layout.cost()
-        H[layout.qd, layout.qd] = self.values["q_weight"] * np.eye(layout.nv)
-        A = layout.rows(6)
-        A[:, layout.qd] = state.J
+        if period.tasks == 1:
+            J, r_dot = state.J, task_velocity(state.end_effectors[0], period.target, period.dt)
+        else:
+            targets = [period.target, *period.other_targets]
+            J = np.vstack([ee.J for ee in state.end_effectors])
+            r_dot = np.concatenate([task_velocity(ee, t, period.dt) for ee, t in zip(state.end_effectors, targets)])
+        A = {"qd": J}
         if "relaxation" in layout:
-            A[:, layout["relaxation"]] = np.eye(6)
-        return QpBlock(H=H, A=A, b=task_velocity(state, period.target, period.dt))
+            A["relaxation"] = 1.0
+        return QpBlock(H={"qd": self.values["q_weight"]}, A=A, b=period.task_scale * r_dot)

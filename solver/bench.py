@@ -1,0 +1,375 @@
+"""``python -m solver bench``: where a controller period's time goes, measured against pink.
+
+Everything runs in one process, closed loop as ``python -m solver run`` does it. Each number
+is a median over every period of every repetition, and each ratio is between two medians of
+the same run; the repetitions of the configurations compared are interleaved, so that the
+load of the machine weighs on both sides alike. This is a benchmark, not a test: its numbers
+depend on the machine, and no test asserts them.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import platform
+import resource
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import proxsuite
+
+import solver.kinematics
+import solver.terms.gaze
+import solver.terms.manipulability
+import solver.terms.obstacles
+from solver import runner, scenario
+from solver.controller import Controller
+from solver.kinematics import KinematicState, _gram_solve, manipulability_gradient, numeric_manipulability_gradient
+from solver.qp import QpSolver
+from solver.robots import BUILT_IN, load_robot
+
+DT = 0.01
+OBSTACLE_COUNTS = (0, 1, 4, 16, 64)
+ROBOTS = ("baxter_right", "panda", "baxter_both")
+# Five spheres around the path of the full period, offsets from the start EE position [m]:
+# two that the arm passes within d_i of, three out of reach.
+SPHERES = ((0.33, 0.12, 0.28), (0.08, 0.31, 0.2), (0.5, -0.4, 0.0), (-0.4, -0.4, 0.3), (0.0, 0.0, -0.5))
+FAR = 2.0  # [m] from the start EE: spheres on this ring stay beyond d_i
+PINK_MISSING = "pin-pink is not installed (pip install -e '.[bench]')"
+TARGETS = {
+    "full period / pink period": ("≤", 1 / 3),
+    "numeric / exact gradient": ("≥", 20.0),
+    "added per obstacle beyond d_i [µs]": ("≤", 3.0),
+    "600-period scenario [s]": ("<", 0.2),
+}
+
+
+def bench_scenario(
+    robot: str = "baxter_right",
+    periods: int = 600,
+    relaxed: bool = True,
+    spheres: list[list[float]] | None = None,
+    **manipulability,
+) -> dict:
+    """The full period's scenario: tracking, joint dampers, spheres, manipulability, quadratic gaze.
+
+    Args:
+        robot: a built-in robot.
+        periods: the trajectory lasts ``periods`` control periods.
+        relaxed: relaxation on (FORMULATION §5) or strict tracking.
+        spheres: sphere centres [m] (radius 5 cm); default the five of :data:`SPHERES`.
+        manipulability: overrides of the manipulability section (``gradient``, ``order``).
+    """
+    q0 = np.array(BUILT_IN[robot].q_home)
+    p0 = load_robot(robot).ee_pose(q0).translation
+    if spheres is None:
+        spheres = [(p0 + offset).tolist() for offset in SPHERES]
+    return {
+        "name": f"bench-{robot}",
+        "robot": robot,
+        "q0": q0.tolist(),
+        "dt": DT,
+        "trajectory": {"duration": periods * DT, "goal": {"offset": [0.1, 0.0, 0.1]}},
+        "manipulability": {"alpha": 5000.0, "order": 1, "gradient": "analytic"} | manipulability,
+        "human": {
+            "eye": (p0 + [0.8, 0.4, 0.3]).tolist(),
+            "gaze": [-1.0, -0.2, -0.4],
+            "beta": 1000.0,
+            "approach": "quadratic",
+        },
+        "relaxation": {"enabled": relaxed, "t_rho": min(1.0, periods * DT / 4), "q_low": 0.1},
+        "obstacles": [
+            {"id": f"ball{i}", "shape": "sphere", "center": c, "radius": 0.05} for i, c in enumerate(spheres)
+        ],
+    }
+
+
+def far_spheres(robot: str, count: int) -> list[list[float]]:
+    """``count`` sphere centres on a ring of radius :data:`FAR` about the start EE [m]."""
+    p0 = load_robot(robot).ee_pose(np.array(BUILT_IN[robot].q_home)).translation
+    angles = np.linspace(0, 2 * np.pi, count, endpoint=False)
+    return [(p0 + FAR * np.array([np.cos(a), np.sin(a), 0.0])).tolist() for a in angles]
+
+
+def periods_us(data: dict) -> tuple[list[float], dict]:
+    """Runs ``data`` like ``python -m solver run``; the controller periods [µs] and the result."""
+    result = runner.run(scenario.validate(data))
+    return result["solve_time_us"][:-1], result
+
+
+# The functions each phase of a period spends its time in, by where the controller finds them.
+PHASES = {
+    "kinematics": [(KinematicState, "__init__")],
+    "distances": [(solver.terms.obstacles, "robot_pairs")],
+    "gradients": [
+        (solver.kinematics, "_gram_solve"),
+        (solver.kinematics, "manipulability_gradient"),
+        (solver.terms.manipulability, "numeric_manipulability_gradient"),
+        (solver.terms.manipulability, "manipulability_hessian"),
+        (KinematicState, "point_jacobians"),
+        (solver.terms.gaze, "closest_gaze_point"),
+    ],
+    "QP solve": [(QpSolver, "solve")],
+}
+
+
+@dataclass
+class PhaseClock:
+    """Time spent per period in each phase's functions, which it wraps while in use.
+
+    Only the outermost wrapped call counts, so a phase function calling another (the Hessian
+    calls the gradient) is not counted twice. The time of the period that no phase claims is
+    the QP assembly: the terms' blocks, their stacking and the controller's checks.
+    """
+
+    periods: list[dict[str, float]] = field(default_factory=list)
+    _current: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    _depth: int = 0
+
+    def __enter__(self) -> PhaseClock:
+        self._saved = [(owner, name, getattr(owner, name)) for targets in PHASES.values() for owner, name in targets]
+        for phase, targets in PHASES.items():
+            for owner, name in targets:
+                setattr(owner, name, self._timed(getattr(owner, name), phase))
+        self._saved.append((Controller, "step", Controller.step))
+        Controller.step = self._period(Controller.step)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for owner, name, original in self._saved:
+            setattr(owner, name, original)
+
+    def _timed(self, function, phase: str):
+        @functools.wraps(function)
+        def timed(*args, **kwargs):
+            if self._depth:
+                return function(*args, **kwargs)
+            self._depth += 1
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self._current[phase] += (time.perf_counter() - start) * 1e6
+                self._depth -= 1
+
+        return timed
+
+    def _period(self, step):
+        @functools.wraps(step)
+        def period(controller, q, period):
+            self._current = defaultdict(float)
+            command = step(controller, q, period)
+            phases = dict(self._current)
+            phases["QP assembly"] = command.solve_time_us - sum(phases.values())
+            self.periods.append({"period": command.solve_time_us, **phases})
+            return command
+
+        return period
+
+    def medians(self) -> dict[str, float]:
+        names = ["kinematics", "distances", "gradients", "QP assembly", "QP solve", "period"]
+        return {name: float(np.median([p.get(name, 0.0) for p in self.periods])) for name in names}
+
+
+def pink_periods_us(data: dict) -> list[float]:
+    """pink on the same arm and trajectory: a frame task and a posture task, solved by ProxQP.
+
+    A period is what our controller's is: the kinematics at q, the target, and the solve.
+    Empty when pin-pink (the ``bench`` extra) is not installed.
+    """
+    try:
+        import pink
+        from pink.tasks import FrameTask, PostureTask
+    except ImportError:
+        return []
+
+    robot = load_robot(data["robot"])
+    q = np.array(data["q0"])
+    trajectory = runner.trajectory_from_spec(robot.ee_pose(q), data["trajectory"])
+    configuration = pink.Configuration(robot.model, robot.model.createData(), q)
+    frame_task = FrameTask(robot.ee_frame, position_cost=1.0, orientation_cost=1.0)
+    posture_task = PostureTask(cost=1e-3)
+    posture_task.set_target(q)
+    times = []
+    for k in range(int(round(trajectory.duration / DT))):
+        start = time.perf_counter()
+        configuration.update(q)
+        frame_task.set_target(trajectory.sample((k + 1) * DT))
+        qd = pink.solve_ik(configuration, [frame_task, posture_task], DT, solver="proxqp")
+        times.append((time.perf_counter() - start) * 1e6)
+        q = q + DT * qd
+    return times
+
+
+def gradient_us(robot_name: str, configurations: np.ndarray) -> tuple[float, float]:
+    """Medians [µs] of the exact ∇m from J (with its Cholesky solve) and of the numeric one."""
+    robot = load_robot(robot_name)
+    exact, numeric = [], []
+    for q in configurations:
+        J = KinematicState(robot, q).J
+        start = time.perf_counter()
+        manipulability_gradient(J, *_gram_solve(J))
+        middle = time.perf_counter()
+        numeric_manipulability_gradient(robot, q)
+        exact.append((middle - start) * 1e6)
+        numeric.append((time.perf_counter() - middle) * 1e6)
+    return float(np.median(exact)), float(np.median(numeric))
+
+
+def machine() -> dict[str, str]:
+    """What the numbers were measured on."""
+    model = platform.processor()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if "model name" in line]
+        model = names[0] if names else model
+    return {
+        "cpu": model,
+        "cores": str(os.cpu_count()),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "pinocchio": pin.__version__,
+        "proxsuite": proxsuite.__version__,
+    }
+
+
+def run(repeat: int = 5, periods: int = 600) -> dict:
+    """Runs every measurement; returns the table's rows, the targets and the machine.
+
+    Args:
+        repeat: repetitions of each closed-loop run (interleaved between configurations).
+        periods: control periods per run (600 = the 6 s scenario).
+    """
+    rows: list[dict] = []
+
+    def row(name: str, median: float | None, unit: str = "µs", ratio: float | None = None, note: str = "") -> None:
+        rows.append({"name": name, "median": median, "unit": unit, "ratio": ratio, "note": note})
+
+    full = bench_scenario(periods=periods)
+    variants = {
+        "relaxed": full,
+        "strict": bench_scenario(periods=periods, relaxed=False),
+        "numeric": bench_scenario(periods=periods, gradient="numeric"),
+        "second order": bench_scenario(periods=periods, order=2),
+    }
+    samples: dict[str, list[float]] = defaultdict(list)
+    clock = PhaseClock()
+    scenario_s, configurations, fallbacks = [], [], 0
+    for _ in range(repeat):
+        for name, data in variants.items():
+            start = time.perf_counter()
+            times, result = periods_us(data)
+            if name == "relaxed":
+                scenario_s.append(time.perf_counter() - start)
+                configurations, fallbacks = result["q"][:-1], result["summary"]["fallbacks"]
+            samples[name] += times
+        samples["pink"] += pink_periods_us(full)
+        with clock:
+            periods_us(full)
+    relaxed = float(np.median(samples["relaxed"]))
+    pink_us = float(np.median(samples["pink"])) if samples["pink"] else None
+    split = clock.medians()
+    row("full period, relaxed", relaxed, note=f"{fallbacks} fallback periods of {periods}")
+    for phase in ("kinematics", "distances", "gradients", "QP assembly", "QP solve"):
+        row(f"  {phase}", split[phase], ratio=split[phase] / split["period"], note="share of the instrumented period")
+    row("full period, strict", float(np.median(samples["strict"])), ratio=float(np.median(samples["strict"])) / relaxed)
+    for name, label in (
+        ("numeric", "with the papers' numeric gradient"),
+        ("second order", "with the second-order term"),
+    ):
+        value = float(np.median(samples[name]))
+        row(f"full period {label}", value, ratio=value / relaxed, note="ratio to the full period")
+    if pink_us is None:
+        row("pink: frame + posture task, ProxQP", None, note=f"not measured: {PINK_MISSING}")
+    else:
+        row("pink: frame + posture task, ProxQP", pink_us, ratio=relaxed / pink_us, note="ratio: full period / pink")
+    exact_us, numeric_us = gradient_us("baxter_right", np.array(configurations))
+    row("∇m exact (from J)", exact_us)
+    row("∇m numeric (2n Jacobians)", numeric_us, ratio=numeric_us / exact_us, note="ratio: numeric / exact")
+
+    by_count: dict[int, list[float]] = defaultdict(list)
+    by_robot: dict[str, list[float]] = defaultdict(list)
+    for _ in range(repeat):
+        for count in OBSTACLE_COUNTS:
+            by_count[count] += periods_us(bench_scenario(periods=periods, spheres=far_spheres("baxter_right", count)))[
+                0
+            ]
+        for name in ROBOTS:
+            by_robot[name] += periods_us(bench_scenario(name, periods=periods))[0]
+    base = float(np.median(by_count[0]))
+    for count in OBSTACLE_COUNTS:
+        value = float(np.median(by_count[count]))
+        row(f"{count} obstacles beyond d_i", value, ratio=value / base, note="ratio to 0 obstacles")
+    per_obstacle = (float(np.median(by_count[OBSTACLE_COUNTS[-1]])) - base) / OBSTACLE_COUNTS[-1]
+    row("added per obstacle beyond d_i", per_obstacle, note="(64 − 0 obstacles) / 64")
+    first = float(np.median(by_robot[ROBOTS[0]]))
+    for name in ROBOTS:
+        value = float(np.median(by_robot[name]))
+        robot = load_robot(name)
+        row(
+            f"{name}: {robot.nv} joints, {len(robot.ee_frames)} EE task(s)",
+            value,
+            ratio=value / first,
+            note=f"ratio to {ROBOTS[0]}",
+        )
+    scenario_median = float(np.median(scenario_s))
+    row(f"{periods}-period scenario end to end", scenario_median, unit="s", note="validate + run, with the metrics")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+    row("peak memory of the process", peak, unit="MiB", note="max RSS, pink and every robot loaded")
+
+    measured = {
+        "full period / pink period": None if pink_us is None else relaxed / pink_us,
+        "numeric / exact gradient": numeric_us / exact_us,
+        "added per obstacle beyond d_i [µs]": per_obstacle,
+        "600-period scenario [s]": scenario_median * 600 / periods,
+    }
+    targets = []
+    for name, (sign, bound) in TARGETS.items():
+        value = measured[name]
+        met = (
+            None
+            if value is None
+            else value <= bound
+            if sign == "≤"
+            else value >= bound
+            if sign == "≥"
+            else value < bound
+        )
+        targets.append({"name": name, "value": value, "target": f"{sign} {bound:.3g}", "met": met})
+    return {"machine": machine(), "repeat": repeat, "periods": periods, "rows": rows, "targets": targets}
+
+
+def format_table(report: dict) -> str:
+    """The report as Markdown tables: measurements, then targets."""
+    lines = ["| measurement | median | ratio | note |", "|---|---:|---:|---|"]
+    for r in report["rows"]:
+        digits = 3 if r["unit"] == "s" else 1
+        median = "—" if r["median"] is None else f"{r['median']:.{digits}f} {r['unit']}"
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.2f}"
+        lines.append(f"| {r['name']} | {median} | {ratio} | {r['note']} |")
+    lines += ["", "| target | measured | wanted | met |", "|---|---:|---:|---|"]
+    for t in report["targets"]:
+        value = "—" if t["value"] is None else f"{t['value']:.3g}"
+        met = "not measured" if t["met"] is None else "yes" if t["met"] else "no"
+        lines.append(f"| {t['name']} | {value} | {t['target']} | {met} |")
+    m = report["machine"]
+    lines += [
+        "",
+        f"{m['cpu']}, {m['cores']} cores; Python {m['python']}, numpy {m['numpy']}, "
+        f"Pinocchio {m['pinocchio']}, ProxSuite {m['proxsuite']}; "
+        f"{report['repeat']} repetitions of {report['periods']} periods.",
+    ]
+    return "\n".join(lines)
+
+
+def main(repeat: int, periods: int, json_path: Path | None) -> int:
+    report = run(repeat, periods)
+    print(format_table(report))
+    if json_path:
+        json_path.write_text(json.dumps(report, indent=2))
+    return 0
