@@ -23,7 +23,8 @@ def period_for(robot, q, offset=(0.0, 0.0, 0.0), **kwargs):
     return Period(t=1.0, dt=0.01, duration=2.0, target=target, **kwargs)
 
 
-def assert_safe(robot, controller, q, command, previous=np.zeros(7)):
+def assert_safe(robot, controller, q, command, previous=None):
+    previous = np.zeros(7) if previous is None else previous
     lower, upper = controller.joint_limits.bounds(command.state, 0.01, previous)
     assert np.all(np.isfinite(command.qd))
     assert np.all(command.qd >= lower) and np.all(command.qd <= upper)
