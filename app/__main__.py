@@ -9,9 +9,12 @@ import sys
 
 import uvicorn
 
-from app.api import create_api
-from app.loop import ControlLoop
+from app.api import MAX_RUN_PERIODS, create_api
+from app.limits import Limits
+from app.loop import GIL_SWITCH_INTERVAL, ControlLoop
+from app.origin import OriginPolicy
 from app.session import Session
+from app.tuning import Tuner
 from solver import scenario
 from solver.errors import CobotError
 
@@ -35,7 +38,49 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--headless", action="store_true", help="the loop and the API without the 3D page")
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO, help="a shipped scenario's name or a file")
     parser.add_argument("--token", default=os.environ.get("COBOT_TOKEN"), help="bearer token (or COBOT_TOKEN)")
+    defaults = Limits()
+    parser.add_argument(
+        "--rate-limit",
+        type=float,
+        default=defaults.rate,
+        metavar="PER_S",
+        help=f"write requests per second per client address, 0 = no limit (default {defaults.rate:g})",
+    )
+    parser.add_argument(
+        "--rate-burst",
+        type=int,
+        default=defaults.burst,
+        metavar="N",
+        help=f"write requests a client may send at once (default {defaults.burst})",
+    )
+    parser.add_argument(
+        "--max-body",
+        type=int,
+        default=defaults.max_body_bytes,
+        metavar="BYTES",
+        help=f"largest request body; larger gets 413 (default {defaults.max_body_bytes})",
+    )
+    parser.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="a further host whose pages may use the API and stream (loopback and --host always may)",
+    )
+    parser.add_argument(
+        "--max-run-periods",
+        type=int,
+        default=MAX_RUN_PERIODS,
+        metavar="N",
+        help=f"longest offline run POST /api/run takes (default {MAX_RUN_PERIODS})",
+    )
     args = parser.parse_args(argv)
+    try:
+        args.limits = Limits(args.max_body, args.rate_limit, args.rate_burst)
+    except ValueError as error:
+        parser.error(str(error))
+    if args.max_run_periods < 1:
+        parser.error(f"--max-run-periods must be at least 1, got {args.max_run_periods}")
     if not is_loopback(args.host) and not args.token:
         parser.error(f"binding {args.host} needs --token (or COBOT_TOKEN): the API would be open to the network")
     return args
@@ -48,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     except CobotError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    # The loop shares the GIL with the servers' threads: it gets the GIL back within 1 ms of
+    # asking rather than Python's default 5 ms, a large part of a 10 ms period.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     loop = ControlLoop(session)
+    tuner = Tuner(session)
     view: dict = {}
 
     def start_view() -> None:
@@ -60,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         if server.get_port() != args.viser_port:
             server.stop()
             raise SystemExit(f"error: port {args.viser_port} is taken (Viser would have moved to {server.get_port()})")
-        view["server"], view["viewer"] = server, Viewer(server, session, loop)
+        view["server"], view["viewer"] = server, Viewer(server, session, loop, tuner)
         view["viewer"].start()
 
     def stop_view() -> None:
@@ -76,13 +125,25 @@ def main(argv: list[str] | None = None) -> int:
         on_start=None if args.headless else start_view,
         on_stop=stop_view,
         viewer_url=viewer_url,
+        limits=args.limits,
+        origins=OriginPolicy(args.host, args.allow_origin),
+        max_run_periods=args.max_run_periods,
+        tuner=tuner,
     )
     print(
         f"Cobot IK Studio: API http://{args.host}:{args.api_port}/"
         + (f", 3D page {viewer_url}" if viewer_url else " (headless)"),
         flush=True,
     )
-    uvicorn.run(api, host=args.host, port=args.api_port, log_level="warning", timeout_graceful_shutdown=1)
+    uvicorn.run(
+        api,
+        host=args.host,
+        port=args.api_port,
+        log_level="warning",
+        timeout_graceful_shutdown=1,
+        ws_max_size=args.limits.max_body_bytes,  # the stream takes no messages; none may be large either
+        ws_per_message_deflate=False,  # ~2 KB of state 30 times a second: compressing it costs more than it saves
+    )
     return 0
 
 

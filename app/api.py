@@ -1,4 +1,9 @@
-"""The HTTP and WebSocket API on the live session (API.md)."""
+"""The HTTP and WebSocket API on the live session (API.md).
+
+In front of the routes, outermost first: the body size limit (413), the per-client write
+rate (429, :mod:`app.limits`), then the bearer token (401) and the ``Origin`` of browser
+writes (403, :mod:`app.origin`). Every response is strict JSON; no input reaches a 5xx.
+"""
 
 from __future__ import annotations
 
@@ -6,28 +11,91 @@ import asyncio
 import concurrent.futures
 import hmac
 import html
+import logging
 import multiprocessing
+import os
+import threading
+import time
 from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import Body, FastAPI, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import Body, FastAPI, Query, Request, WebSocket
+from fastapi import Path as PathParam
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from app.bounds import check_scene
+from app.limits import WRITE_METHODS, BodySizeLimit, Limits, RateLimit
 from app.loop import ControlLoop
-from app.schemas import ControlBody, Created, HumanBody, ObstacleBody, ParamsPatch, ScenarioName, without_none
+from app.origin import OriginPolicy
+from app.schemas import (
+    ControlBody,
+    Created,
+    HumanBody,
+    ObstacleBody,
+    ParamsPatch,
+    ScenarioName,
+    TuneBody,
+    depth,
+    scenario_body_schema,
+    without_none,
+)
 from app.session import Session
+from app.stream import StateFeed, finite
+from app.tuning import Tuner
 from solver import runner, scenario
-from solver.errors import ScenarioError, UnknownIdError
+from solver.errors import CobotError, ScenarioError, UnknownIdError
 from solver.terms import TERM_CLASSES
+
+try:  # Swagger UI's files from a package, so that /docs works offline (else from its CDN)
+    from swagger_ui_bundle import swagger_ui_path as SWAGGER_UI
+except ImportError:
+    SWAGGER_UI = None
+
+logger = logging.getLogger(__name__)
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 STREAM_HZ = 30.0
+MAX_STREAMS = 64  # websocket clients at once; more are closed with 1013 (try again later)
 ScenarioBody = Annotated[dict[str, Any], Body(description="{'name': a shipped scenario} or a scenario (SCENARIO.md)")]
+SCENARIO_OPENAPI = {
+    "requestBody": {"content": {"application/json": {"schema": scenario_body_schema(), "example": {"name": "s4-gaze"}}}}
+}
 MAX_RUN_PERIODS = 12_000  # an offline run through the API: at most 2 min of trajectory at 100 Hz
+MAX_PENDING_RUNS = 2  # offline runs running or queued; more get 429
+MAX_BODY_DEPTH = 32  # nesting of a scenario body (lists and objects)
+ObstacleIdPath = Annotated[str, PathParam(min_length=1, max_length=64)]
+
+
+def _error(description: str, detail: Any = None) -> dict:
+    example = {"detail": description if detail is None else detail}
+    return {"description": description, "content": {"application/json": {"example": example}}}
+
+
+READ_RESPONSES: dict[int | str, dict] = {401: _error("missing or wrong bearer token (only with --token)")}
+WRITE_RESPONSES: dict[int | str, dict] = {
+    **READ_RESPONSES,
+    403: _error("a browser page from a foreign Origin"),
+    413: _error("request body over the size limit"),
+    422: _error(
+        "bad input, naming the field; nothing changed",
+        [{"loc": ["collision", "d_s"], "msg": "collision.d_s must be below collision.d_i (got d_s=0.2, d_i=0.15)"}],
+    ),
+    429: _error("too many write requests from this address; see Retry-After [s]"),
+}
+
+
+class StrictJSONResponse(JSONResponse):
+    """JSON without NaN or Infinity tokens: a non-finite number goes out as null."""
+
+    def render(self, content: Any) -> bytes:
+        return super().render(finite(content))
 
 
 def _offline_run(data: dict) -> dict:
@@ -57,6 +125,26 @@ def landing_page(viewer_url: str | None) -> str:
     return page.replace("{{viewer}}", viewer).replace("{{terms}}", "\n".join(sections))
 
 
+def _exit_with_parent(parent: int) -> None:
+    """A worker's initializer: it ends when the app does, even an app killed with SIGKILL."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _new_workers() -> concurrent.futures.ProcessPoolExecutor:
+    return concurrent.futures.ProcessPoolExecutor(
+        max_workers=1,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )
+
+
 def create_api(
     session: Session,
     loop: ControlLoop,
@@ -64,6 +152,10 @@ def create_api(
     on_start: Callable[[], None] | None = None,
     on_stop: Callable[[], None] | None = None,
     viewer_url: str | None = None,
+    limits: Limits | None = None,
+    origins: OriginPolicy | None = None,
+    max_run_periods: int = MAX_RUN_PERIODS,
+    tuner: Tuner | None = None,
 ) -> FastAPI:
     """The FastAPI application acting on ``session``.
 
@@ -73,8 +165,16 @@ def create_api(
         token: when given, every ``/api`` request needs ``Authorization: Bearer TOKEN``.
         on_start, on_stop: start and stop the Viser view alongside.
         viewer_url: the 3D page's address, for the landing page.
+        limits: body size and per-client write rate (default: :class:`app.limits.Limits`).
+        origins: which browser origins may write and stream (default: loopback only).
+        max_run_periods: the longest offline run ``POST /api/run`` takes [periods].
+        tuner: the studies of the live scene (``POST /api/tune``), shared with the Tune panel.
     """
-    workers = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    tuner = tuner or Tuner(session)
+    limits = limits or Limits()
+    origins = origins or OriginPolicy()
+    pool = {"workers": _new_workers(), "pending": 0}
+    feed = StateFeed(session.state, STREAM_HZ, MAX_STREAMS)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI):
@@ -87,23 +187,39 @@ def create_api(
             if on_stop:
                 on_stop()
             loop.stop()
-            workers.shutdown(wait=False, cancel_futures=True)
+            tuner.stop_all()
+            await feed.stop()
+            pool["workers"].shutdown(wait=False, cancel_futures=True)
 
     api = FastAPI(
         title="Cobot IK Studio",
         version="0.1.0",
         lifespan=lifespan,
         description="Drive the live QP inverse-kinematics session: weights, obstacles, the human, runs.",
+        default_response_class=StrictJSONResponse,
+        docs_url=None if SWAGGER_UI else "/docs",
     )
 
     def authorized(header: str | None) -> bool:
+        """Constant-time comparison of the whole header, so timing tells nothing about the token."""
         return token is None or hmac.compare_digest((header or "").encode(), f"Bearer {token}".encode())
 
     @api.middleware("http")
-    async def check_token(request: Request, call_next):
-        if request.url.path.startswith("/api") and not authorized(request.headers.get("authorization")):
-            return JSONResponse({"detail": "missing or wrong bearer token"}, status_code=401)
+    async def check_token_and_origin(request: Request, call_next):
+        if request.url.path.startswith("/api"):
+            if not authorized(request.headers.get("authorization")):
+                return JSONResponse({"detail": "missing or wrong bearer token"}, status_code=401)
+            if request.method in WRITE_METHODS and not origins.allows(
+                request.headers.get("origin"), request.headers.get("host")
+            ):
+                return JSONResponse(
+                    {"detail": f"writes from a page at {request.headers.get('origin')!r} are not allowed"},
+                    status_code=403,
+                )
         return await call_next(request)
+
+    api.add_middleware(RateLimit, rate=limits.rate, burst=limits.burst)
+    api.add_middleware(BodySizeLimit, max_bytes=limits.max_body_bytes)
 
     @api.exception_handler(RequestValidationError)
     async def invalid_body(_: Request, error: RequestValidationError):
@@ -121,47 +237,60 @@ def create_api(
     async def unknown_id(_: Request, error: UnknownIdError):
         return JSONResponse({"detail": str(error)}, status_code=404)
 
-    @api.get("/api/health")
+    @api.exception_handler(CobotError)
+    async def refused(_: Request, error: CobotError):
+        return JSONResponse({"detail": str(error)}, status_code=422)
+
+    @api.exception_handler(Exception)
+    async def bug(_: Request, error: Exception):
+        # A last resort: the tests fuzz every route so that this never runs.
+        logger.error("request failed", exc_info=error)
+        session.fault("api")
+        return JSONResponse({"detail": f"internal error: {type(error).__name__}"}, status_code=500)
+
+    @api.get("/api/health", responses=READ_RESPONSES)
     def health() -> dict[str, Any]:
         return {"status": "ok" if loop.alive else "stopped", **loop.stats()}
 
-    @api.get("/api/state")
+    @api.get("/api/state", responses=READ_RESPONSES)
     def state() -> dict[str, Any]:
         return session.state()
 
-    @api.get("/api/params")
+    @api.get("/api/params", responses=READ_RESPONSES)
     def get_params() -> dict[str, Any]:
         return session.params()
 
-    @api.patch("/api/params")
+    @api.patch("/api/params", responses=WRITE_RESPONSES)
     def patch_params(body: ParamsPatch) -> dict[str, Any]:
         return session.patch_params(without_none(body))
 
-    @api.get("/api/obstacles")
+    @api.get("/api/obstacles", responses=READ_RESPONSES)
     def get_obstacles() -> list[dict]:
         return session.obstacle_list()
 
-    @api.post("/api/obstacles", status_code=201)
+    @api.post("/api/obstacles", status_code=201, responses=WRITE_RESPONSES)
     def post_obstacle(body: ObstacleBody) -> Created:
         return Created(id=session.add_obstacle(without_none(body)))
 
-    @api.put("/api/obstacles/{obstacle_id}")
-    def put_obstacle(obstacle_id: str, body: ObstacleBody) -> dict:
+    @api.put("/api/obstacles/{obstacle_id}", responses={**WRITE_RESPONSES, 404: _error("no such obstacle")})
+    def put_obstacle(obstacle_id: ObstacleIdPath, body: ObstacleBody) -> dict:
         return session.update_obstacle(obstacle_id, without_none(body))
 
-    @api.delete("/api/obstacles/{obstacle_id}", status_code=204)
-    def delete_obstacle(obstacle_id: str) -> None:
+    @api.delete(
+        "/api/obstacles/{obstacle_id}", status_code=204, responses={**WRITE_RESPONSES, 404: _error("no such obstacle")}
+    )
+    def delete_obstacle(obstacle_id: ObstacleIdPath) -> None:
         session.remove_obstacle(obstacle_id)
 
-    @api.get("/api/human")
+    @api.get("/api/human", responses=READ_RESPONSES)
     def get_human() -> dict:
         return session.human_pose()
 
-    @api.put("/api/human")
+    @api.put("/api/human", responses=WRITE_RESPONSES)
     def put_human(body: HumanBody) -> dict:
-        return session.set_human(body.eye, body.gaze)
+        return session.set_human(body.eye, body.gaze, body.timeout)
 
-    @api.post("/api/control")
+    @api.post("/api/control", responses=WRITE_RESPONSES)
     def control(body: ControlBody) -> dict[str, Any]:
         if body.loop_mode:
             session.set_loop_mode(body.loop_mode)
@@ -170,52 +299,115 @@ def create_api(
 
     def scenario_of(body: dict[str, Any]) -> scenario.Scenario:
         """A shipped scenario by ``{"name": …}`` (404 if unknown), or a full scenario body."""
+        if depth(body, MAX_BODY_DEPTH) > MAX_BODY_DEPTH:
+            raise ScenarioError("", f"a scenario nests at most {MAX_BODY_DEPTH} levels of lists and objects")
         if set(body) != {"name"}:
-            return scenario.validate(body)
+            checked = scenario.validate(body)
+            check_scene(checked.data)  # an offline run too: a far goal makes every period slow
+            return checked
         name = ScenarioName.model_validate(body).name
         if name not in scenario.shipped():
             raise UnknownIdError(f"no shipped scenario {name!r}; shipped: {', '.join(scenario.shipped())}")
         return scenario.read(name)
 
-    @api.post("/api/scenario")
-    def load_scenario(body: ScenarioBody):
+    @api.post(
+        "/api/scenario",
+        responses={**WRITE_RESPONSES, 404: _error("no such shipped scenario")},
+        openapi_extra=SCENARIO_OPENAPI,
+    )
+    def load_scenario(body: ScenarioBody) -> dict[str, Any]:
         session.load(scenario_of(body))
         return session.state()
 
-    @api.post("/api/run")
-    async def run(body: ScenarioBody):
-        data = scenario_of(body).data
+    @api.post(
+        "/api/run",
+        responses={**WRITE_RESPONSES, 404: _error("no such shipped scenario")},
+        openapi_extra=SCENARIO_OPENAPI,
+    )
+    async def run(body: ScenarioBody) -> dict[str, Any]:
+        data = (await run_in_threadpool(scenario_of, body)).data
         periods = data["trajectory"]["duration"] / data["dt"]
-        if periods > MAX_RUN_PERIODS:
+        if periods > max_run_periods:
             raise ScenarioError(
                 "trajectory.duration",
-                f"an API run is limited to {MAX_RUN_PERIODS} periods (got {periods:.0f}); use python -m solver run",
+                f"an API run is limited to {max_run_periods} periods (got {periods:.0f}); use python -m solver run",
             )
-        return await asyncio.get_running_loop().run_in_executor(workers, _offline_run, data)
+        if pool["pending"] >= MAX_PENDING_RUNS:
+            return JSONResponse(
+                {"detail": f"{MAX_PENDING_RUNS} offline runs are under way; retry later"},
+                status_code=429,
+                headers={"Retry-After": "2"},
+            )
+        pool["pending"] += 1
+        try:
+            for attempt in (1, 2):
+                workers = pool["workers"]
+                try:
+                    return await asyncio.get_running_loop().run_in_executor(workers, _offline_run, data)
+                except BrokenProcessPool:  # the worker died (killed, out of memory): a new one, once
+                    if pool["workers"] is workers:
+                        pool["workers"] = _new_workers()
+                    if attempt == 2:
+                        raise
+        finally:
+            pool["pending"] -= 1
 
-    @api.get("/api/history")
+    @api.post("/api/tune", status_code=201)
+    def start_tune(body: TuneBody) -> Created:
+        """Starts a small study of the current scene's weights in the background (issue 6)."""
+        return Created(id=tuner.start(body.trials).id)
+
+    @api.get("/api/tune/{job_id}", responses=READ_RESPONSES)
+    def tune_status(job_id: str) -> dict[str, Any]:
+        """Progress, Pareto front and pick; each point's ``patch`` is a PATCH /api/params body."""
+        return tuner.get(job_id).status()
+
+    @api.get("/api/history", responses=READ_RESPONSES)
     def history(seconds: float = Query(10.0, gt=0, le=60, allow_inf_nan=False)) -> dict[str, list]:
         return session.recent(seconds)
 
     @api.websocket("/api/stream")
     async def stream(websocket: WebSocket):
-        if not authorized(
-            websocket.headers.get("authorization")
-            or (f"Bearer {websocket.query_params['token']}" if "token" in websocket.query_params else None)
-        ):
-            await websocket.close(code=1008)
-            return
+        """State messages at STREAM_HZ, from the one shared feed; refusals close with a code and reason."""
         await websocket.accept()
-        try:
-            while True:
-                await websocket.send_json(session.state())
-                await asyncio.sleep(1.0 / STREAM_HZ)
-        except (WebSocketDisconnect, RuntimeError):
+        credentials = websocket.headers.get("authorization") or (
+            f"Bearer {websocket.query_params['token']}" if "token" in websocket.query_params else None
+        )
+        if not authorized(credentials):
+            await websocket.close(code=1008, reason="missing or wrong token")
             return
+        if not origins.allows(websocket.headers.get("origin"), websocket.headers.get("host")):
+            await websocket.close(code=1008, reason="foreign Origin")
+            return
+        if not feed.join():
+            await websocket.close(code=1013, reason=f"{MAX_STREAMS} stream clients already; try again later")
+            return
+        try:
+            sequence = 0
+            while True:
+                sequence, text = await feed.next(sequence)
+                await websocket.send_text(text)
+        except Exception:  # the client went away (or its connection broke): end its stream only
+            return
+        finally:
+            feed.leave()
 
     @api.get("/", include_in_schema=False)
     def landing() -> HTMLResponse:
         return HTMLResponse(landing_page(viewer_url))
 
     api.mount("/static", StaticFiles(directory=STATIC), name="static")
+    if SWAGGER_UI:
+        api.mount("/docs-assets", StaticFiles(directory=str(SWAGGER_UI)), name="docs-assets")
+
+        @api.get("/docs", include_in_schema=False)
+        def docs() -> HTMLResponse:
+            return get_swagger_ui_html(
+                openapi_url=api.openapi_url,
+                title=f"{api.title} API",
+                swagger_js_url="/docs-assets/swagger-ui-bundle.js",
+                swagger_css_url="/docs-assets/swagger-ui.css",
+                swagger_favicon_url="data:,",
+            )
+
     return api

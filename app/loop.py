@@ -13,13 +13,17 @@ from app.session import Session
 
 logger = logging.getLogger(__name__)
 
+MAX_CATCH_UP = 10  # periods (100 ms at 100 Hz) a late loop runs back to back to stay in real time; then it drops them
+GIL_SWITCH_INTERVAL = 0.001  # [s] how long the loop may wait for the GIL once it wants it (Python's default: 5 ms)
+
 
 class ControlLoop:
     """Calls ``session.tick()`` every ``session.dt`` seconds on its own thread.
 
-    Deadlines are absolute (``start + k·dt``), so sleep overshoot does not accumulate; a
-    period that overruns by more than one period drops the missed deadlines instead of
-    bursting to catch up.
+    Deadlines are absolute (``start + k·dt``), so sleep overshoot does not accumulate. A
+    loop held up (by the OS scheduler or the GIL) by up to :data:`MAX_CATCH_UP` periods runs
+    the missed periods back to back, so the rate and the simulated time keep up with real
+    time; held up longer, it drops the missed deadlines (an *overrun*) instead of bursting.
     """
 
     def __init__(self, session: Session):
@@ -57,7 +61,7 @@ class ControlLoop:
                 self.session.fault("loop")
             deadline += dt
             now = time.perf_counter()
-            if now > deadline + dt:
+            if now > deadline + MAX_CATCH_UP * dt:
                 self.overruns += 1
                 deadline = now
             elif deadline > now:

@@ -11,13 +11,27 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, create_model
 
+from app.bounds import MAX_DIRECTION, MAX_SPEED, WORKSPACE
 from solver.params import Parameter
+from solver.robots import BUILT_IN
+from solver.scenario import MAX_DURATION, TOP_LEVEL
 from solver.terms import TERM_CLASSES
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
-Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Coordinate = Annotated[float, Field(ge=-WORKSPACE, le=WORKSPACE, allow_inf_nan=False)]
+Vector3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+Velocity = Annotated[
+    list[Annotated[float, Field(ge=-MAX_SPEED, le=MAX_SPEED, allow_inf_nan=False)]], Field(min_length=3, max_length=3)
+]
+Direction = Annotated[
+    list[Annotated[float, Field(ge=-MAX_DIRECTION, le=MAX_DIRECTION, allow_inf_nan=False)]],
+    Field(min_length=3, max_length=3),
+]
 Positive = Annotated[float, Field(gt=0, le=20, allow_inf_nan=False)]
-Quaternion = Annotated[list[Finite], Field(min_length=4, max_length=4)]
+Quaternion = Annotated[
+    list[Annotated[float, Field(ge=-1.01, le=1.01, allow_inf_nan=False)]], Field(min_length=4, max_length=4)
+]
+ObstacleId = Annotated[str, Field(min_length=1, max_length=64)]
 
 
 class Strict(BaseModel):
@@ -41,7 +55,8 @@ def _section_model(term_class) -> type[BaseModel]:
     return create_model(name, __base__=Strict, __doc__=term_class.doc, **fields)
 
 
-def _params_patch_model() -> type[BaseModel]:
+def _params_fields() -> dict[str, Any]:
+    """Every section of the tuning parameters, and the top-level ones (``q_weight``), all optional."""
     fields: dict[str, Any] = {}
     for term_class in TERM_CLASSES:
         if term_class.section:
@@ -50,36 +65,36 @@ def _params_patch_model() -> type[BaseModel]:
             fields.update(
                 {p.name: (_annotation(p) | None, Field(None, description=p.doc)) for p in term_class.parameters}
             )
-    return create_model("ParamsPatch", __base__=Strict, **fields)
+    return fields
 
 
-ParamsPatch = _params_patch_model()
+ParamsPatch = create_model("ParamsPatch", __base__=Strict, **_params_fields())
 
 
 class Sphere(Strict):
-    id: Annotated[str, Field(min_length=1, max_length=64)] | None = None
+    id: ObstacleId | None = None
     shape: Literal["sphere"]
     center: Vector3
     radius: Positive
-    velocity: Vector3 | None = None
+    velocity: Velocity | None = None
 
 
 class Box(Strict):
-    id: Annotated[str, Field(min_length=1, max_length=64)] | None = None
+    id: ObstacleId | None = None
     shape: Literal["box"]
     center: Vector3
     size: Annotated[list[Positive], Field(min_length=3, max_length=3)]
     orientation: Quaternion | None = None
-    velocity: Vector3 | None = None
+    velocity: Velocity | None = None
 
 
 class Capsule(Strict):
-    id: Annotated[str, Field(min_length=1, max_length=64)] | None = None
+    id: ObstacleId | None = None
     shape: Literal["capsule"]
     a: Vector3
     b: Vector3
     radius: Positive
-    velocity: Vector3 | None = None
+    velocity: Velocity | None = None
 
 
 ObstacleBody = Annotated[Sphere | Box | Capsule, Field(discriminator="shape")]
@@ -87,7 +102,12 @@ ObstacleBody = Annotated[Sphere | Box | Capsule, Field(discriminator="shape")]
 
 class HumanBody(Strict):
     eye: Vector3 = Field(description="G1, the eyes [m]")
-    gaze: Vector3 = Field(description="G2 − G1, the gaze direction (non-zero)")
+    gaze: Direction = Field(description="G2 − G1, the gaze direction (non-zero)")
+    timeout: Annotated[float, Field(gt=0, le=3600, allow_inf_nan=False)] | None = Field(
+        None,
+        description="[s] how long this data holds: older, the gaze term is off and the person is an obstacle "
+        "(a 0.15 m sphere around the eyes) until fresh data comes; absent: it never goes stale",
+    )
 
 
 class ControlBody(Strict):
@@ -99,10 +119,89 @@ class ScenarioName(Strict):
     name: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")]
 
 
+class TuneBody(Strict):
+    trials: Annotated[int, Field(ge=1, le=500, description="trials of the study (8 per batch)")] = 40
+
+
 class Created(BaseModel):
     id: str
+
+
+def _scenario_model() -> type[BaseModel]:
+    """A scenario (SCENARIO.md) as a schema, for the docs and for fuzzing; ``scenario.validate`` decides."""
+    number = Annotated[float, Field(allow_inf_nan=False)]
+    goal = Annotated[
+        dict[Literal["offset", "position", "orientation"], list[number]],
+        Field(description="{'offset': [dx, dy, dz]} or {'position': [x, y, z], 'orientation': [w, x, y, z]}"),
+    ]
+    duration = Annotated[float, Field(gt=0, le=MAX_DURATION, allow_inf_nan=False)]
+    waypoint = create_model("Waypoint", __base__=Strict, goal=(goal, ...), duration=(duration, ...))
+    trajectory = create_model(
+        "ScenarioTrajectory",
+        __base__=Strict,
+        duration=(duration | None, None),
+        goal=(goal | None, None),
+        waypoints=(list[waypoint] | None, Field(None, min_length=1)),
+    )
+    (gaze_term,) = (c for c in TERM_CLASSES if c.section == "human")
+    human = create_model(
+        "ScenarioHuman",
+        __base__=Strict,
+        eye=(Vector3 | None, None),
+        gaze=(Direction | None, None),
+        **{p.name: (_annotation(p) | None, Field(None, description=p.doc)) for p in gaze_term.parameters},
+    )
+    fields: dict[str, Any] = {
+        "name": (Annotated[str, Field(min_length=1, max_length=128)], ...),
+        "description": (str | None, None),
+        "robot": (Literal[tuple(BUILT_IN)] | None, None),
+        "q0": (Annotated[list[number], Field(min_length=1, max_length=16)], ...),
+        "dt": (Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None, None),
+        "trajectory": (trajectory, ...),
+        "obstacles": (list[ObstacleBody] | None, None),
+        "human": (human | None, None),
+    }
+    fields.update({k: v for k, v in _params_fields().items() if k not in fields})
+    for key in TOP_LEVEL - fields.keys():  # nothing the scenario validation knows is left out
+        fields[key] = (Any, None)
+    return create_model("Scenario", __base__=Strict, **fields)
 
 
 def without_none(model: BaseModel) -> dict:
     """The body's fields that were given (None means 'not given' for a PATCH)."""
     return model.model_dump(exclude_none=True)
+
+
+ScenarioModel = _scenario_model()
+
+
+def scenario_body_schema() -> dict[str, Any]:
+    """The JSON schema of ``POST /api/scenario`` and ``/api/run``: a shipped name or a whole scenario.
+
+    Self-contained (its ``$ref``s inlined), to sit in the OpenAPI description as is.
+    """
+    schema = {
+        "anyOf": [ScenarioName.model_json_schema(), ScenarioModel.model_json_schema()],
+        "description": "{'name': a shipped scenario} or a scenario (SCENARIO.md)",
+    }
+    return _inline(schema, {})
+
+
+def _inline(node: Any, defs: dict[str, Any]) -> Any:
+    if isinstance(node, dict):
+        defs = {**defs, **node.get("$defs", {})}
+        if "$ref" in node:
+            return _inline(defs[node["$ref"].rsplit("/", 1)[-1]], defs)
+        # a discriminator's mapping points into $defs, gone once inlined; oneOf says the same
+        return {k: _inline(v, defs) for k, v in node.items() if k not in ("$defs", "discriminator")}
+    if isinstance(node, list):
+        return [_inline(v, defs) for v in node]
+    return node
+
+
+def depth(value: Any, limit: int) -> int:
+    """How deeply ``value`` nests lists and objects, counting no further than ``limit + 1``."""
+    if limit < 0 or not isinstance(value, (dict, list)):
+        return 0
+    children = value.values() if isinstance(value, dict) else value
+    return 1 + max((depth(v, limit - 1) for v in children), default=0)

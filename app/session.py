@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from app.bounds import check_scene
 from solver.controller import Command, Controller
 from solver.errors import ScenarioError, UnknownIdError
 from solver.geometry import Obstacle, closest_gaze_point
@@ -29,6 +30,9 @@ TRAIL_LENGTH = 300  # EE positions kept for the trail (3 s at 100 Hz)
 GOAL_SPEED = 0.15  # [m/s] average speed of a segment replanned to a dragged goal
 OBSTACLE_VELOCITY_HOLD = 0.15  # [s] a dragged obstacle's estimated velocity lapses after this
 DEFAULT_HUMAN = {"eye": [1.2, -0.9, 0.6], "gaze": [-1.0, 0.6, -0.6]}
+STALE_HUMAN_ID = "stale-human"  # the obstacle a stale human becomes; no user obstacle may take this id
+STALE_HUMAN_RADIUS = 0.15  # [m] the sphere around the last known eye position
+LIVE_DT = (0.005, 0.1)  # [s] the periods the live loop runs (200 Hz down to 10 Hz)
 LOOP_MODES = ("back_and_forth", "once")
 SERIES = ("t", "manipulability_normalized", "gaze_distance", "min_obstacle_distance", "deviation", "solve_time_us")
 
@@ -76,6 +80,7 @@ class Snapshot:
     goal: tuple[np.ndarray, np.ndarray] | None
     status: str
     version: int
+    human_stale: bool = False  # the person's data timed out: it is drawn as the obstacle in ``obstacles``
 
 
 class Session:
@@ -95,7 +100,24 @@ class Session:
     # -- loading and control -------------------------------------------------------------
 
     def load(self, scenario: Scenario) -> None:
-        """Replaces robot, task, weights and scene with ``scenario``'s; the session plays."""
+        """Replaces robot, task, weights and scene with ``scenario``'s; the session plays.
+
+        Raises:
+            ScenarioError: a position beyond the bounds of :mod:`app.bounds`, ``dt`` outside the
+                live loop's range :data:`LIVE_DT`, or an obstacle with the reserved id
+                :data:`STALE_HUMAN_ID`; the session is unchanged.
+        """
+        check_scene(scenario.data)
+        if len(scenario.robot.ee_frames) > 1:
+            raise ScenarioError("robot", f"the live session drives one hand; {scenario.robot.name} runs offline only")
+        low, high = LIVE_DT
+        if not low <= scenario.dt <= high:
+            raise ScenarioError(
+                "dt", f"the live loop runs periods of {low} to {high} s (got {scenario.dt}); offline runs take any"
+            )
+        for i, spec in enumerate(scenario.data["obstacles"]):
+            if spec["id"] == STALE_HUMAN_ID:
+                raise ScenarioError(f"obstacles[{i}].id", f"{STALE_HUMAN_ID!r} is reserved for the stale human")
         controller = Controller(scenario.robot, scenario.dt, scenario.term_values())
         with self.lock:
             self.scenario = scenario
@@ -108,6 +130,8 @@ class Session:
                 "gaze": list(human.get("gaze", DEFAULT_HUMAN["gaze"])),
             }
             self.human_updated = time.monotonic()
+            self.human_timeout: float | None = None
+            self.human_stale = False
             self.obstacles: dict[str, Obstacle] = {}
             self.obstacle_specs: dict[str, dict] = {}
             self.obstacle_moved: dict[str, float] = {}
@@ -127,6 +151,7 @@ class Session:
         self.history = History(int(HISTORY_SECONDS / self.dt))
         self.trail: list[np.ndarray] = []
         self.last: Command | None = None
+        self.controller.reset()
         self.metrics = self._measure(self.q)
         self.version += 1
 
@@ -164,6 +189,8 @@ class Session:
         with self.lock:
             if self.running:
                 self._step()
+            else:
+                self._refresh_human(time.monotonic())  # a paused session still shows the stale sphere
 
     def _step(self) -> None:
         trajectory = self.trajectory
@@ -175,18 +202,22 @@ class Session:
             self.leg_time = 0.0
         now = time.monotonic()
         obstacles = [self._current_obstacle(i, now) for i in self.obstacles]
+        stale = self._refresh_human(now)
+        if stale:
+            obstacles.append(self._stale_human_obstacle())
+        pace = self.last.time_scale if self.last else 1.0  # the singularity guard's (issue 5)
         period = Period(
             t=self.leg_time,
             dt=self.dt,
             duration=trajectory.duration,
-            target=trajectory.sample(self.leg_time + self.dt),
+            target=trajectory.sample(self.leg_time + pace * self.dt),
             obstacles=obstacles,
-            human=Human(np.array(self.human["eye"]), np.array(self.human["gaze"])),
+            human=None if stale else Human(np.array(self.human["eye"]), np.array(self.human["gaze"])),
         )
         command = self.controller.step(self.q, period)
         self.last = command
         self.q = self.q + self.dt * command.qd
-        self.leg_time = min(self.leg_time + self.dt, trajectory.duration)
+        self.leg_time = min(self.leg_time + pace * self.dt, trajectory.duration)
         self.sim_time += self.dt
         self.metrics = self._measure(self.q, obstacles)
         self.trail.append(self.metrics["p_ee"])
@@ -216,7 +247,10 @@ class Session:
 
     def _measure(self, q: np.ndarray, obstacles: list[Obstacle] | None = None) -> dict[str, Any]:
         state = KinematicState(self.robot, q)
-        obstacles = list(self.obstacles.values()) if obstacles is None else obstacles
+        if obstacles is None:
+            obstacles = list(self.obstacles.values())
+            if self.human_stale:
+                obstacles.append(self._stale_human_obstacle())
         pairs = robot_pairs(state, obstacles, np.inf) if obstacles else None
         gaze = closest_gaze_point(
             state.p_ee,
@@ -256,6 +290,16 @@ class Session:
             self.version += 1
         return self.params()
 
+    def as_scenario(self) -> dict[str, Any]:
+        """The live scene as a scenario (SCENARIO.md): its trajectory and start, today's
+        weights, obstacles and person; what the Tune panel studies offline."""
+        with self.lock:
+            data = {k: v for k, v in self.scenario.data.items() if k not in ("obstacles", "human")}
+            params = self.params()
+            human = {**params.pop("human"), **self.human_pose()}
+            human.pop("timeout", None)
+            return {**data, **params, "human": human, "obstacles": self.obstacle_list()}
+
     # -- obstacles -----------------------------------------------------------------------
 
     def obstacle_list(self) -> list[dict]:
@@ -271,6 +315,8 @@ class Session:
             checked = validate_obstacle(spec, "obstacle", default_id)
             if checked["id"] in self.obstacles:
                 raise ScenarioError("obstacle.id", f"an obstacle {checked['id']!r} exists already")
+            if checked["id"] == STALE_HUMAN_ID:
+                raise ScenarioError("obstacle.id", f"{STALE_HUMAN_ID!r} is reserved for the stale human")
             self._put_obstacle(checked)
             return checked["id"]
 
@@ -306,17 +352,65 @@ class Session:
     # -- the human -----------------------------------------------------------------------
 
     def human_pose(self) -> dict:
+        """The person as last set: ``eye``, ``gaze``, and ``timeout`` [s] when the tracker gave one."""
         with self.lock:
-            return {"eye": list(self.human["eye"]), "gaze": list(self.human["gaze"])}
+            pose = {"eye": list(self.human["eye"]), "gaze": list(self.human["gaze"])}
+            if self.human_timeout is not None:
+                pose["timeout"] = self.human_timeout
+            return pose
 
-    def set_human(self, eye, gaze) -> dict:
-        """Moves the person's eyes [m] and gaze direction (non-zero)."""
+    def set_human(self, eye, gaze, timeout: float | None = None) -> dict:
+        """Moves the person's eyes [m] and gaze direction (non-zero).
+
+        Args:
+            eye, gaze: G1 [m] and G2 − G1.
+            timeout: how long this data holds [s]. Older than that, the person is *stale*: the
+                gaze term is off and the person is an obstacle, a sphere of
+                :data:`STALE_HUMAN_RADIUS` around ``eye``, until fresh data comes. None (the
+                GUI's draggable head): it never goes stale.
+        """
         eye, gaze = validate_gaze_pose(eye, gaze)
+        number = isinstance(timeout, (int, float)) and not isinstance(timeout, bool)
+        if timeout is not None and not (number and 0 < timeout < float("inf")):
+            raise ScenarioError("human.timeout", f"expected a positive number of seconds, got {timeout!r}")
         with self.lock:
             self.human = {"eye": eye, "gaze": gaze}
             self.human_updated = time.monotonic()
+            self.human_timeout = None if timeout is None else float(timeout)
+            self.human_stale = False  # fresh data: the next period has the gaze term back
             self.version += 1
             return self.human_pose()
+
+    def human_status(self) -> dict[str, Any]:
+        """``stale``, ``age_s`` (since the last update [s]) and ``timeout`` [s] or None."""
+        with self.lock:
+            now = time.monotonic()
+            status = {
+                "stale": self._human_is_stale(now),
+                "age_s": now - self.human_updated,
+                "timeout": self.human_timeout,
+            }
+            if status["stale"]:
+                status["obstacle"] = self._stale_human_spec()
+            return status
+
+    def _refresh_human(self, now: float) -> bool:
+        """Updates whether the person is stale; True if so."""
+        stale = self._human_is_stale(now)
+        if stale != self.human_stale:
+            self.human_stale = stale
+            self.version += 1  # the viewer draws the stale human's sphere, or stops drawing it
+        return stale
+
+    def _human_is_stale(self, now: float) -> bool:
+        return self.human_timeout is not None and now - self.human_updated > self.human_timeout
+
+    def _stale_human_spec(self) -> dict:
+        eye = list(self.human["eye"])
+        return {"id": STALE_HUMAN_ID, "shape": "sphere", "center": eye, "radius": STALE_HUMAN_RADIUS}
+
+    def _stale_human_obstacle(self) -> Obstacle:
+        return Obstacle.from_dict(self._stale_human_spec())
 
     # -- goal mode -----------------------------------------------------------------------
 
@@ -364,6 +458,7 @@ class Session:
                 "mode": self.mode,
                 "loop_mode": self.loop_mode,
                 "faults": self.faults,
+                "human": self.human_status(),
             }
 
     def snapshot(self) -> Snapshot:
@@ -380,7 +475,7 @@ class Session:
                 p_ee=self.metrics["p_ee"].copy(),
                 reference_path=self.path,
                 trail=np.array(self.trail) if self.trail else np.zeros((0, 3)),
-                obstacles=self.obstacle_list(),
+                obstacles=self.obstacle_list() + ([self._stale_human_spec()] if self.human_stale else []),
                 human=self.human_pose(),
                 gaze_point=self.metrics["gaze_point"].copy(),
                 pairs=pairs,
@@ -391,6 +486,7 @@ class Session:
                 else None,
                 status=self.last.status if self.last else "ok",
                 version=self.version,
+                human_stale=self.human_stale,
             )
 
     def recent(self, seconds: float) -> dict[str, list]:

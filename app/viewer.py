@@ -17,6 +17,8 @@ from app.loop import ControlLoop
 from app.panels import Panels
 from app.scene import Scene, capsule_endpoints
 from app.session import Session
+from app.tune_panel import TunePanel
+from app.tuning import Tuner
 from solver import scenario
 
 logger = logging.getLogger(__name__)
@@ -44,9 +46,10 @@ class Viewer:
         server: a started Viser server.
         session: the live session.
         loop: the control loop (for its measured rate).
+        tuner: the studies the Tune folder runs.
     """
 
-    def __init__(self, server: viser.ViserServer, session: Session, loop: ControlLoop):
+    def __init__(self, server: viser.ViserServer, session: Session, loop: ControlLoop, tuner: Tuner):
         self.server, self.session, self.loop = server, session, loop
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -60,6 +63,7 @@ class Viewer:
             self._add_obstacle,
             self._remove_obstacle,
         )
+        self.tune_panel = TunePanel(server, session, tuner)
         # The plots get their own window, docked left, so they stay in view while the
         # sliders of the main panel move.
         plots_panel = server.gui.add_panel()
@@ -167,6 +171,7 @@ class Viewer:
         if plots:
             self._draw_plots()
             self.panels.refresh(self.loop.stats())
+            self.tune_panel.refresh()
 
     def _draw_plots(self) -> None:
         history = self.session.recent(PLOT_SECONDS)

@@ -36,6 +36,7 @@ def test_health_and_state(client):
     for key in ("t", "q", "qd", "ee", "reference", "metrics", "solve_time_us", "status", "running"):
         assert key in state
     assert len(state["q"]) == 7 and state["running"] is True
+    time.sleep(0.05)
     later = client.get("/api/state").json()
     assert later["t"] > state["t"]  # simulated time advances in real time
 
@@ -237,3 +238,21 @@ def test_binding_beyond_loopback_needs_a_token():
     process.process.wait(timeout=60)
     assert process.process.returncode == 2
     assert "--token" in process.process.stdout.read()
+
+
+def test_tune_study_runs_in_the_background_and_its_point_applies(client):
+    assert client.post("/api/tune", json={"trials": 0}).status_code == 422
+    assert client.post("/api/tune", json={"trials": 8, "colour": 1}).status_code == 422
+    assert client.get("/api/tune/nope").status_code == 404
+    created = client.post("/api/tune", json={"trials": 8})
+    assert created.status_code == 201
+    job_id = created.json()["id"]
+    deadline = time.monotonic() + 120
+    while (status := client.get(f"/api/tune/{job_id}").json())["state"] == "running":
+        assert time.monotonic() < deadline, "the study did not finish"
+        time.sleep(0.5)
+    assert status["state"] == "done" and status["done"] == 8
+    assert status["pareto"] and status["best"] is not None
+    applied = client.patch("/api/params", json=status["best"]["patch"]).json()
+    assert applied["manipulability"]["alpha"] == pytest.approx(status["best"]["params"]["manipulability.alpha"])
+    assert client.get("/api/health").json()["status"] == "ok"

@@ -50,14 +50,26 @@ def page(app):
         browser.close()
 
 
+def dark_fraction(path) -> tuple[float, float]:
+    """Spread of grey levels and the share of dark (robot) pixels between the two panels."""
+    pixels = np.asarray(Image.open(path).convert("L"), float)
+    width = pixels.shape[1]
+    scene = pixels[:, int(width * 0.25) : int(width * 0.75)]  # between the plots window and the control panel
+    return scene.std(), float(np.mean(scene < 120))
+
+
 def test_page_connects_and_renders_the_scene(page, tmp_path):
-    page.wait_for_timeout(8000)  # meshes (~6 MB) and software WebGL
     shot = tmp_path / "app.png"
-    page.screenshot(path=str(shot))
-    pixels = np.asarray(Image.open(shot).convert("L"), float)
-    scene = pixels[:, : int(pixels.shape[1] * 0.7)]  # left of the control panel
-    assert scene.std() > 15, "the canvas looks blank"
-    assert np.mean(scene < 120) > 0.01, "no dark robot pixels in the scene"
+    for _ in range(8):  # meshes (~6 MB) load and fade in under software WebGL: poll
+        page.wait_for_timeout(4000)
+        page.screenshot(path=str(shot))
+        spread, dark = dark_fraction(shot)
+        if dark > 0.01:
+            break
+    if os.environ.get("COBOT_SCREENSHOT"):  # how the README's screenshot is made
+        shutil.copy(shot, os.environ["COBOT_SCREENSHOT"])
+    assert spread > 15, "the canvas looks blank"
+    assert dark > 0.01, "no dark robot pixels in the scene"
     assert page.get_by_text("Connected").count() >= 1
 
 

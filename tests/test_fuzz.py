@@ -1,0 +1,147 @@
+"""Schemathesis against the real app's OpenAPI description: no input gives a 5xx or stops the loop.
+
+The app runs in its own process on a free loopback port (tests/app_server.py), so the
+control loop measured afterwards is the one every request went through. Generation is
+bounded and seeded (``derandomize``), positive and negative cases both; offline runs are
+capped at a few periods so that a generated valid scenario costs milliseconds, not minutes.
+"""
+
+import json
+import time
+
+import httpx
+import pytest
+import requests
+import schemathesis
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.errors import Unsatisfiable
+from schemathesis import GenerationMode
+
+from tests.app_server import AppProcess
+from tests.conftest import shipped
+
+EXAMPLES = 30  # per operation and per mode; ~13 operations
+RUN_PERIODS = 50  # POST /api/run: the longest offline run the fuzzed server takes
+COUNTS: dict[str, int] = {}  # requests sent per operation and status, for the report
+
+
+@pytest.fixture(scope="module")
+def app():
+    process = AppProcess("--headless", "--scenario", "s1-vertical", "--max-run-periods", str(RUN_PERIODS))
+    process.wait_ready()
+    yield process
+    died = process.process.poll()
+    process.stop()
+    if died is not None:  # say why, in the test's output
+        print(f"the server exited with {died}:\n{process.process.stdout.read()[-5000:]}")
+
+
+def refuse(token: str):
+    raise ValueError(f"{token} is not JSON")
+
+
+def operations(app) -> list:
+    schema = schemathesis.openapi.from_url(f"{app.url}/openapi.json")
+    return [result.ok() for result in schema.get_all_operations()]
+
+
+def fuzz(operation, mode: GenerationMode, url: str, session: requests.Session):
+    """A hypothesis test sending EXAMPLES generated requests to ``operation``."""
+
+    @given(case=operation.as_strategy(generation_mode=mode))
+    @settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    def call(case):
+        response = case.call(base_url=url, session=session, timeout=30)
+        label = f"{operation.method.upper()} {operation.path} {response.status_code}"
+        COUNTS[label] = COUNTS.get(label, 0) + 1
+        assert response.status_code < 500, f"{case.as_curl_command()}: {response.status_code} {response.text}"
+        if response.headers.get("content-type", [""])[0].startswith("application/json") and response.content:
+            json.loads(response.content, parse_constant=refuse)  # strict JSON: no NaN or Infinity tokens
+
+    return call
+
+
+@pytest.mark.parametrize("mode", [GenerationMode.POSITIVE, GenerationMode.NEGATIVE], ids=["positive", "negative"])
+def test_no_input_gives_a_server_error(app, mode):
+    """Every operation, EXAMPLES generated requests each (schemathesis's pytest loader is driven by hand:
+    its lazy one does not run on pytest 9)."""
+    with requests.Session() as session:
+        for operation in operations(app):
+            try:
+                fuzz(operation, mode, app.url, session)()
+            except Unsatisfiable:  # nothing to get wrong (GET /api/health has no input): no negative case
+                assert mode is GenerationMode.NEGATIVE
+
+
+IN_BOUNDS = st.one_of(st.floats(-2.0, 2.0), st.sampled_from([0.0, -0.0, 5e-324, 100.0, -100.0]))  # app.bounds
+WILD = st.one_of(IN_BOUNDS, st.sampled_from([1e300, -1e300, 1.7976931348623157e308, 100.000001]))
+
+
+@st.composite
+def scenarios(draw) -> dict:
+    """A shipped scenario with its numbers pushed to the bounds, and in some beyond (``wild``)."""
+    number = WILD if draw(st.booleans()) else IN_BOUNDS
+    vector = st.lists(number, min_size=3, max_size=3)
+    data = shipped(draw(st.sampled_from(["s1-vertical", "s3-obstacle-elbow", "s4-gaze"])))
+    data["name"] = "fuzzed"
+    data["dt"] = draw(st.one_of(st.sampled_from([0.005, 0.01, 0.1]), st.floats(1e-4, 1.0), st.just(5e-324)))
+    data["trajectory"] = {
+        "duration": draw(st.one_of(st.floats(0.01, 3.0), st.sampled_from([5e-324, 3600.0]))),
+        "goal": {"offset": draw(vector)},
+    }
+    data["obstacles"] = [
+        {"shape": "sphere", "center": draw(vector), "radius": radius}
+        for radius in draw(st.lists(st.sampled_from([5e-324, 0.05, 10.0]), max_size=2))
+    ]
+    human = data.setdefault("human", {})
+    human["eye"], human["gaze"] = draw(vector), draw(vector)
+    human["beta"] = draw(st.sampled_from([0.0, 1000.0, 1e7]))
+    data["manipulability"] = {
+        "alpha": draw(st.sampled_from([0.0, 5000.0, 1e6])),
+        "order": draw(st.sampled_from([1, 2])),
+    }
+    return data
+
+
+@given(body=scenarios())
+@settings(max_examples=40, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+def test_extreme_but_finite_scenarios_load_and_run_without_a_server_error(app, body):
+    with httpx.Client(base_url=app.url, timeout=30) as client:
+        for path in ("/api/scenario", "/api/run"):
+            response = client.post(path, json=body)
+            label = f"POST {path} (extreme scenario) {response.status_code}"
+            COUNTS[label] = COUNTS.get(label, 0) + 1
+            assert response.status_code < 500, f"{path}: {response.status_code} {response.text[:2000]}"
+            json.loads(response.content, parse_constant=refuse)
+        time.sleep(0.05)  # a few periods of the loaded scenario
+        state = client.get("/api/state")
+        assert state.status_code == 200
+        json.loads(state.content, parse_constant=refuse)
+
+
+def test_the_loop_still_runs_after_fuzzing(app):
+    print(f"schemathesis requests: {sum(COUNTS.values())} ({COUNTS})")
+    assert sum(COUNTS.values()) > 100, COUNTS
+    assert app.process.poll() is None, "the server died"
+    with httpx.Client(base_url=app.url, timeout=10) as client:
+        assert client.get("/api/state").json()["faults"] == 0  # no period or request failed unexpectedly
+        # The fuzzer may have left expensive weights or a slow dt behind: the loop must still
+        # run, and run at full rate once a normal scenario is loaded again.
+        assert client.post("/api/scenario", json={"name": "s1-vertical"}).status_code == 200
+        client.post("/api/control", json={"action": "play"})
+        time.sleep(1.5)
+        rates = []
+        for _ in range(3):
+            health = client.get("/api/health").json()
+            assert health["status"] == "ok"
+            rates.append(health["loop_hz"])
+            time.sleep(0.5)
+    print(f"loop rate after fuzzing: {rates} Hz")
+    assert max(rates) > 90, rates
