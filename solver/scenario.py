@@ -71,7 +71,8 @@ class Scenario:
         return values
 
 
-def _object(value: Any, field: str, required: set[str], optional: set[str]) -> dict:
+def checked_object(value: Any, field: str, required: set[str], optional: set[str]) -> dict:
+    """``value`` if it is an object with every ``required`` key and no key beyond ``optional``."""
     if not isinstance(value, dict):
         raise ScenarioError(field, f"expected an object, got {value!r}")
     prefix = f"{field}." if field else ""
@@ -94,9 +95,9 @@ def _unit_quaternion(value: Any, field: str) -> list[float]:
 
 def _goal(value: Any, field: str) -> dict:
     if isinstance(value, dict) and "offset" in value:
-        _object(value, field, {"offset"}, set())
+        checked_object(value, field, {"offset"}, set())
         return {"offset": vector(value["offset"], 3, f"{field}.offset")}
-    _object(value, field, {"position"}, {"orientation"})
+    checked_object(value, field, {"position"}, {"orientation"})
     goal = {"position": vector(value["position"], 3, f"{field}.position")}
     if "orientation" in value:
         goal["orientation"] = _unit_quaternion(value["orientation"], f"{field}.orientation")
@@ -125,14 +126,14 @@ def validate_trajectory(value: Any, end_effectors: int = 1) -> dict:
 def _trajectory(value: Any) -> dict:
     field = "trajectory"
     if isinstance(value, dict) and "waypoints" in value:
-        _object(value, field, {"waypoints"}, {"duration"})
+        checked_object(value, field, {"waypoints"}, {"duration"})
         steps = value["waypoints"]
         if not isinstance(steps, list) or not steps:
             raise ScenarioError(f"{field}.waypoints", f"expected a non-empty list, got {steps!r}")
         waypoints = []
         for i, step in enumerate(steps):
             where = f"{field}.waypoints[{i}]"
-            _object(step, where, {"goal", "duration"}, set())
+            checked_object(step, where, {"goal", "duration"}, set())
             waypoints.append(
                 {
                     "goal": _goal(step["goal"], f"{where}.goal"),
@@ -143,7 +144,7 @@ def _trajectory(value: Any) -> dict:
         if "duration" in value and abs(_duration(value["duration"], f"{field}.duration") - total) > 1e-9:
             raise ScenarioError(f"{field}.duration", f"must equal the sum of the waypoint durations ({total})")
         return {"duration": total, "waypoints": waypoints}
-    _object(value, field, {"duration", "goal"}, set())
+    checked_object(value, field, {"duration", "goal"}, set())
     return {
         "duration": _duration(value["duration"], f"{field}.duration"),
         "goal": _goal(value["goal"], f"{field}.goal"),
@@ -158,7 +159,7 @@ def validate_obstacle(value: Any, field: str, default_id: str) -> dict:
     if shape not in SHAPE_KEYS:
         raise ScenarioError(f"{field}.shape", f"expected one of {', '.join(SHAPE_KEYS)}, got {shape!r}")
     required, optional = SHAPE_KEYS[shape]
-    _object(value, field, required | {"shape"}, optional | {"id", "velocity"})
+    checked_object(value, field, required | {"shape"}, optional | {"id", "velocity"})
     obstacle_id = value.get("id", default_id)
     if not isinstance(obstacle_id, str) or not obstacle_id or len(obstacle_id) > 64:
         raise ScenarioError(f"{field}.id", f"expected a non-empty string of at most 64 characters, got {obstacle_id!r}")
@@ -205,7 +206,7 @@ def validate(data: Any) -> Scenario:
     Raises:
         ScenarioError: naming the offending key (``collision.d_s``, ``q0[3]``, …).
     """
-    data = _object(data, "", {"name", "q0", "trajectory"}, TOP_LEVEL)
+    data = checked_object(data, "", {"name", "q0", "trajectory"}, TOP_LEVEL)
     if not isinstance(data["name"], str) or not data["name"]:
         raise ScenarioError("name", f"expected a non-empty string, got {data['name']!r}")
     description = data.get("description", "")
@@ -238,7 +239,7 @@ def validate(data: Any) -> Scenario:
             continue
         section = data.get(cls.section, {})
         if cls.section == "human":
-            section = _object(section, "human", set(), {"eye", "gaze", *(p.name for p in cls.parameters)})
+            section = checked_object(section, "human", set(), {"eye", "gaze", *(p.name for p in cls.parameters)})
             section = dict(section)
             eye, gaze = section.pop("eye", None), section.pop("gaze", None)
             if (eye is None) != (gaze is None):

@@ -180,7 +180,7 @@ def _search_param(key: str, value: Any, field: str, parameter: Parameter) -> Sea
         if len(set(map(repr, choices))) != len(choices):
             raise ScenarioError(field, f"has duplicate choices: {value!r}")
         return SearchParam(key, choices=choices)
-    _keys(value, field, set(), {"low", "high", "log"})
+    scenarios.checked_object(value, field, set(), {"low", "high", "log"})
     default = DEFAULT_SEARCH.get(key, {})
     log = value.get("log", default.get("log", parameter.log))
     if not isinstance(log, bool):
@@ -283,7 +283,7 @@ def validate_objectives(value: Any) -> list[str]:
     for i, entry in enumerate(value):
         where = f"objectives[{i}]"
         if isinstance(entry, dict):
-            _keys(entry, where, {"metric"}, {"direction"})
+            scenarios.checked_object(entry, where, {"metric"}, {"direction"})
             name = _metric_name(entry["metric"], f"{where}.metric")
             direction = entry.get("direction", METRICS[name].direction)
             if direction != METRICS[name].direction:
@@ -318,7 +318,7 @@ def validate_constraints(value: Any) -> list[Constraint]:
     out = []
     for i, entry in enumerate(value):
         where = f"constraints[{i}]"
-        _keys(entry, where, {"metric"}, {"max", "min"})
+        scenarios.checked_object(entry, where, {"metric"}, {"max", "min"})
         name = _metric_name(entry["metric"], f"{where}.metric")
         kinds = [k for k in ("max", "min") if k in entry]
         if len(kinds) != 1:
@@ -349,7 +349,7 @@ def _load_scenario(value: Any, field: str, folder: Path | None) -> scenarios.Sce
 
 
 def _box(value: Any, field: str) -> tuple[np.ndarray, np.ndarray]:
-    _keys(value, field, {"low", "high"}, set())
+    scenarios.checked_object(value, field, {"low", "high"}, set())
     low = np.array(vector(value["low"], 3, f"{field}.low"))
     high = np.array(vector(value["high"], 3, f"{field}.high"))
     for i in range(3):
@@ -374,7 +374,7 @@ def expand_family(value: Any, field: str, folder: Path | None = None) -> list[di
     ``azimuth`` [deg] from +x, ``height`` [m]; the gaze toward a point drawn in ``look_at``,
     by default a 0.3 m cube around the start EE position).
     """
-    _keys(value, field, {"base", "count"}, {"seed", "duration", "goal_box", "offset_box", "human"})
+    scenarios.checked_object(value, field, {"base", "count"}, {"seed", "duration", "goal_box", "offset_box", "human"})
     base = _load_scenario(value["base"], f"{field}.base", folder)
     count = _integer(value["count"], f"{field}.count", 1, MAX_FAMILY)
     seed = _integer(value.get("seed", 0), f"{field}.seed", 0, 2**32 - 1)
@@ -393,7 +393,7 @@ def expand_family(value: Any, field: str, folder: Path | None = None) -> list[di
     person = None
     if "human" in value:
         where = f"{field}.human"
-        human = _keys(value["human"], where, {"distance"}, {"azimuth", "height", "look_at"})
+        human = scenarios.checked_object(value["human"], where, {"distance"}, {"azimuth", "height", "look_at"})
         person = (
             _interval(human["distance"], f"{where}.distance", 0.0, 20.0),
             _interval(human.get("azimuth", [-180.0, 180.0]), f"{where}.azimuth", -360.0, 360.0),
@@ -436,7 +436,7 @@ def validate_scenarios(value: Any, folder: Path | None = None) -> list[dict]:
     for i, entry in enumerate(value):
         where = f"scenarios[{i}]"
         if isinstance(entry, dict) and "family" in entry:
-            _keys(entry, where, {"family"}, set())
+            scenarios.checked_object(entry, where, {"family"}, set())
             out.extend(expand_family(entry["family"], f"{where}.family", folder))
         else:
             out.append(_load_scenario(entry, where, folder).data)
@@ -537,19 +537,6 @@ def score_of(metrics: dict[str, float | None], weights: dict[str, float]) -> flo
     return total
 
 
-def _keys(value: Any, field: str, required: set[str], optional: set[str]) -> dict:
-    if not isinstance(value, dict):
-        raise ScenarioError(field, f"expected an object, got {value!r}")
-    prefix = f"{field}." if field else ""
-    for key in value:
-        if key not in required | optional:
-            raise ScenarioError(f"{prefix}{key}", f"unknown key; known keys: {', '.join(sorted(required | optional))}")
-    for key in sorted(required):
-        if key not in value:
-            raise ScenarioError(f"{prefix}{key}", "is required")
-    return value
-
-
 def _integer(value: Any, field: str, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
         raise ScenarioError(field, f"expected an integer, got {value!r}")
@@ -559,7 +546,7 @@ def _integer(value: Any, field: str, low: int, high: int) -> int:
 
 
 def _sampler(value: Any, multi: bool) -> dict[str, Any]:
-    _keys(value, "sampler", set(), {"name", "seed", "population"})
+    scenarios.checked_object(value, "sampler", set(), {"name", "seed", "population"})
     name = value.get("name", "nsga2" if multi else "tpe")
     if name not in ("nsga2", "tpe", "random"):
         raise ScenarioError("sampler.name", f"expected one of nsga2, tpe, random, got {name!r}")
@@ -578,7 +565,7 @@ def _pruner(value: Any, single: bool, steps: int, constrained: bool) -> dict[str
     a largest deviation only grows with more scenarios); ``median`` also stops a score trial
     whose running score falls below the median of the feasible trials at the same scenario.
     """
-    _keys(value, "pruner", set(), {"name", "startup_trials", "warmup_steps"})
+    scenarios.checked_object(value, "pruner", set(), {"name", "startup_trials", "warmup_steps"})
     default = "none" if steps < 2 else "median" if single else "infeasible" if constrained else "none"
     name = value.get("name", default)
     if name not in ("median", "infeasible", "none"):
@@ -598,7 +585,7 @@ def _pruner(value: Any, single: bool, steps: int, constrained: bool) -> dict[str
 
 def _fixed(value: Any) -> dict[str, Any]:
     allowed = scenarios.TOP_LEVEL - {"name", "description", "robot", "q0", "trajectory"}
-    _keys(value, "fixed", set(), allowed)
+    scenarios.checked_object(value, "fixed", set(), allowed)
     return copy.deepcopy(value)
 
 
@@ -612,7 +599,7 @@ def validate_spec(data: Any, folder: Path | None = None) -> TuneSpec:
     Raises:
         ScenarioError: naming the offending field (``search.relaxation.q_low.low``, ``scenarios[1].q0``, …).
     """
-    data = _keys(data, "", {"name", "scenarios"}, TOP_LEVEL)
+    data = scenarios.checked_object(data, "", {"name", "scenarios"}, TOP_LEVEL)
     name = data["name"]
     if not isinstance(name, str) or not name or len(name) > 128:
         raise ScenarioError("name", f"expected a non-empty string of at most 128 characters, got {name!r}")
