@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -70,3 +71,18 @@ class AppProcess:
         if self.process.poll() is None:
             self.process.kill()
             self.process.wait()
+
+
+@pytest.fixture(scope="module")
+def app():
+    """A headless app on s1-vertical, shared by a test module."""
+    process = AppProcess("--headless", "--scenario", "s1-vertical")
+    process.wait_ready()
+    yield process
+    process.stop()
+
+
+@pytest.fixture
+def client(app):
+    with httpx.Client(base_url=app.url, timeout=30) as c:
+        yield c

@@ -8,6 +8,8 @@ import pytest
 from solver import runner, scenario
 from solver.robots import load_robot
 
+pytest_plugins = ("tests.app_server",)  # the app and client fixtures of the API tests
+
 Q_HOME = [0.3, -0.4, -0.8, 1.2, 0.5, 1.0, 0.0]
 
 

@@ -14,20 +14,6 @@ from tests.app_server import AppProcess
 OBSTACLE = {"shape": "sphere", "center": [0.6, -0.5, 0.3], "radius": 0.05}
 
 
-@pytest.fixture(scope="module")
-def app():
-    process = AppProcess("--headless", "--scenario", "s1-vertical")
-    process.wait_ready()
-    yield process
-    process.stop()
-
-
-@pytest.fixture
-def client(app):
-    with httpx.Client(base_url=app.url, timeout=30) as c:
-        yield c
-
-
 def test_health_and_state(client):
     time.sleep(1.2)  # a full second of loop to measure
     health = client.get("/api/health").json()

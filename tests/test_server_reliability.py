@@ -32,14 +32,6 @@ HUMAN = {"eye": [0.9, -0.6, 0.4], "gaze": [-1.0, 0.3, -0.3]}
 
 
 @pytest.fixture(scope="module")
-def app():
-    process = AppProcess("--headless", "--scenario", "s1-vertical")
-    process.wait_ready()
-    yield process
-    process.stop()
-
-
-@pytest.fixture(scope="module")
 def limited():
     """A server with a small write rate (to reach it quickly) and a token."""
     process = AppProcess(
@@ -48,12 +40,6 @@ def limited():
     process.wait_ready()
     yield process
     process.stop()
-
-
-@pytest.fixture
-def client(app):
-    with httpx.Client(base_url=app.url, timeout=30) as c:
-        yield c
 
 
 def until(condition, timeout: float = 2.0) -> bool:
