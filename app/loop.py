@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
+import os
 import threading
 import time
 
@@ -13,6 +15,7 @@ from app.session import Session
 
 logger = logging.getLogger(__name__)
 
+LOOP_NICENESS = -10  # the loop thread's nice value when the OS allows it
 MAX_CATCH_UP = 10  # periods (100 ms at 100 Hz) a late loop runs back to back to stay in real time; then it drops them
 GIL_SWITCH_INTERVAL = 0.001  # [s] how long the loop may wait for the GIL once it wants it (Python's default: 5 ms)
 
@@ -32,6 +35,7 @@ class ControlLoop:
         self._thread: threading.Thread | None = None
         self._ticks: collections.deque[float] = collections.deque(maxlen=2000)
         self.overruns = 0
+        self.periods = 0  # periods run since start, for rates over any window
         self.started = time.monotonic()
 
     def start(self) -> None:
@@ -50,10 +54,15 @@ class ControlLoop:
         return self._thread is not None and self._thread.is_alive()
 
     def _run(self) -> None:
+        # A control loop runs above the other work of the machine where it may (Linux, root or
+        # CAP_SYS_NICE): the browser, trackers and the API's threads then wait, not the arm.
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), LOOP_NICENESS)
         deadline = time.perf_counter()
         while not self._stop.is_set():
             dt = self.session.dt
             self._ticks.append(time.perf_counter())
+            self.periods += 1
             try:
                 self.session.tick()
             except Exception:  # the controller never raises; a bug elsewhere must not kill the loop
@@ -78,5 +87,6 @@ class ControlLoop:
             "loop_hz": rate,
             "jitter_p99_ms": jitter,
             "overruns": self.overruns,
+            "periods": self.periods,
             "uptime_s": time.monotonic() - self.started,
         }
