@@ -261,15 +261,24 @@ def read(source: str | Path) -> Scenario:
         path = Path(source)
         if not path.exists() and (SCENARIOS / f"{source}.json").exists():
             path = SCENARIOS / f"{source}.json"
-        try:
-            text = path.read_text()
-        except OSError as error:
-            raise ScenarioError("", f"cannot read scenario {str(source)!r}: {error.strerror}") from None
+        text = read_text(path, "scenario")
+    return validate(parse_json(text))
+
+
+def read_text(path: Path, what: str) -> str:
+    """The text of ``path``, or ScenarioError saying which ``what`` could not be read."""
     try:
-        data = json.loads(text)
+        return path.read_text()
+    except OSError as error:
+        raise ScenarioError("", f"cannot read {what} {str(path)!r}: {error.strerror}") from None
+
+
+def parse_json(text: str) -> Any:
+    """``text`` as JSON, or ScenarioError."""
+    try:
+        return json.loads(text)
     except json.JSONDecodeError as error:
         raise ScenarioError("", f"not valid JSON: {error}") from None
-    return validate(data)
 
 
 def shipped() -> list[str]:

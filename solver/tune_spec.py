@@ -11,7 +11,6 @@ with their ranges checked against the ranges the terms declare, plus
 from __future__ import annotations
 
 import copy
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -695,12 +694,4 @@ def _check_corners(spec: TuneSpec) -> None:
 def read_spec(source: str | Path) -> TuneSpec:
     """Loads and checks a spec file; relative scenario paths in it are relative to its folder."""
     path = Path(source)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise ScenarioError("", f"cannot read tuning spec {str(source)!r}: {error.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise ScenarioError("", f"not valid JSON: {error}") from None
-    return validate_spec(data, path.parent)
+    return validate_spec(scenarios.parse_json(scenarios.read_text(path, "tuning spec")), path.parent)
