@@ -411,15 +411,14 @@ class Session:
             return
         obstacles, human = scene or self._scene(time.monotonic())
         pose = self._pose_now()
-        velocity = None if human is None else human.velocity
         self.live.set_scene(
             compiled.packed(obstacles),
-            np.zeros((0, 7)) if human is None else compiled.parts_of(human),
+            np.zeros((0, compiled.PART_VALUES)) if human is None else compiled.parts_of(human),
             human is not None,
             np.array(pose["eye"], float),
             np.array(pose["gaze"], float),
-            velocity is not None,
-            np.zeros(3) if velocity is None else velocity,
+            compiled.measured(human),
+            0.0 if human is None else human.uncertainty,
         )
 
     def _write_motion(self, trajectory: bool = False, state: bool = False, steps: int = 0) -> None:
@@ -444,6 +443,9 @@ class Session:
                 "stopped_periods": c.stopped_periods,
                 "latched": c.latched,
                 "previous_ssm_scale": c.previous_ssm_scale,
+                "protective": c.protective,
+                "clear_time": c.clear_time,
+                "resume_scale": c.resume_scale,
                 "pace": self.last.time_scale if self.last else 1.0,
                 "sim_time": self.sim_time,
             }
@@ -489,6 +491,9 @@ class Session:
         self.controller.previous_qd = qd
         self.controller.stopped_periods, self.controller.latched = int(values[row.stopped]), bool(values[row.latched])
         self.controller.previous_ssm_scale = float(values[row.ssm_scale])
+        protective, clear_time, resume_scale = values[row.protective_stop]
+        self.controller.protective, self.controller.clear_time = bool(protective), float(clear_time)
+        self.controller.resume_scale = float(resume_scale)
         obstacles, _ = self._scene(time.monotonic())
         collision = self.controller.terms["collision"].values
         info = (
@@ -538,7 +543,7 @@ class Session:
         elif self.human_stale:
             separation = None
         else:
-            separation = float(robot_pairs(state, self._human().figure().obstacles(None, 0.0), np.inf).distance.min())
+            separation = float(robot_pairs(state, self._human().figure().obstacles(0.0), np.inf).distance.min())
         return {
             "p_ee": state.p_ee,
             "R_ee": state.R_ee,
@@ -793,7 +798,7 @@ class Session:
 
     def _stale_obstacles(self) -> list[Obstacle]:
         """The whole last known person (its body and head sphere) as still obstacles."""
-        return self._human().figure().obstacles(None, 0.0)
+        return self._human().figure().obstacles(0.0)
 
     # -- goal mode -----------------------------------------------------------------------
 

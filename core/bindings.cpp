@@ -103,24 +103,33 @@ Parameters parsed(Parameters p, nb::dict values) {
 // stopped periods, latched, force relaxation, secondary, whether there is a person, whether r(t)
 // is known, the eyes (3), the gaze direction (3), then r(t + T) of every end effector: positions
 // (3E), rotations (9E, row by row), then r(t) likewise; then the person: the monitor's previous
-// scale, whether the velocity is measured, the part count, the velocity (3), and 9 parts (a, b,
-// radius: 7 each, the first ``part count`` used). Booleans are 0 or 1.
-constexpr int kPersonInputs = 6 + 7 * Human::kMaxParts;
+// scale, whether in a protective stop, the time clear in it, the resume scale, whether the
+// velocities are measured, the part count, the estimate's uncertainty, and 9 parts
+// (Human::kPartValues each, the first ``part count`` used). Booleans are 0 or 1.
+constexpr int kPersonInputs = 7 + Human::kPartValues * Human::kMaxParts;
 int input_size(const Robot& robot) { return 2 * robot.nv() + 10 + 6 + 24 * robot.tasks() + kPersonInputs; }
 
 // The person's part of step's inputs into ``human`` and the carried state.
 void read_person(const double* in, Human& human, ControllerState& carried) {
   carried.previous_ssm_scale = in[0];
-  human.measured = in[1] != 0.0;
-  const double parts = in[2];
+  carried.protective = in[1] != 0.0;
+  carried.clear_time = in[2];
+  carried.resume_scale = in[3];
+  human.measured = in[4] != 0.0;
+  const double parts = in[5];
   require(parts >= 0 && parts <= Human::kMaxParts, "the person has 0 to 9 parts");
   human.parts = static_cast<int>(parts);
-  human.velocity = Eigen::Map<const Vector3>(in + 3);
+  human.uncertainty = in[6];
+  for (int k = 0; k < human.parts; ++k) human.set_part(k, in + 7 + Human::kPartValues * k);
+}
+
+// ``parts`` (P, Human::kPartValues) into ``human``.
+void read_parts(MatrixIn parts, Human& human) {
+  require(parts.cols() == Human::kPartValues && parts.rows() <= Human::kMaxParts, "parts must be (P, 11), P ≤ 9");
+  human.parts = static_cast<int>(parts.rows());
   for (int k = 0; k < human.parts; ++k) {
-    const double* part = in + 6 + 7 * k;
-    human.part_a.col(k) = Eigen::Map<const Vector3>(part);
-    human.part_b.col(k) = Eigen::Map<const Vector3>(part + 3);
-    human.part_radius[k] = part[6];
+    const Eigen::Matrix<double, 1, Human::kPartValues> row = parts.row(k);
+    human.set_part(k, row.data());
   }
 }
 
@@ -176,12 +185,13 @@ Period checked_period(Core& core, const Inputs& inputs, MatrixIn obstacles) {
 
 // step's outputs, in this order: qd (n), time scale, m, EE positions (3E), EE rotations (9E, row
 // by row), J (6E × n, row by row), J_world (6 × n), each capsule's ends a, b (6B), gaze point and distance
-// (4), the monitor's scale, then 12 numbers per pair: body, obstacle, distance, p_robot, p_obstacle,
+// (4), the monitor's scale, the protective stop (whether in it, the time clear, the resume scale),
+// then 12 numbers per pair: body, obstacle, distance, p_robot, p_obstacle,
 // normal; then 14 + n per monitored pair: the same 12 (the obstacle: the person's part), v_h,
 // v_max and nᵀ J_p (n).
 int output_size(const Robot& robot, int pairs, int monitored) {
   const int n = robot.nv(), tasks = robot.tasks();
-  return n + 2 + 12 * tasks + 6 * tasks * n + 6 * n + 6 * robot.bodies() + 4 + 1 + 12 * pairs + (14 + n) * monitored;
+  return n + 2 + 12 * tasks + 6 * tasks * n + 6 * n + 6 * robot.bodies() + 4 + 4 + 12 * pairs + (14 + n) * monitored;
 }
 
 // 12 numbers per pair: body, obstacle, distance, p_robot, p_obstacle, normal.
@@ -195,7 +205,7 @@ void put_pair(const Pairs& p, int k, double*& out, const Put& put) {
   put(p.normal.col(k).transpose());
 }
 
-void write_outputs(const Workspace& ws, double* out) {
+void write_outputs(const Workspace& ws, const ControllerState& carried, double* out) {
   const KinematicState& s = ws.state;
   const auto put = [&out](const auto& values) {  // row by row
     using Rows = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -216,6 +226,9 @@ void write_outputs(const Workspace& ws, double* out) {
   put(ws.info.gaze_point.transpose());
   *out++ = ws.info.gaze_distance;
   *out++ = ws.ssm_scale;
+  *out++ = carried.protective;
+  *out++ = carried.clear_time;
+  *out++ = carried.resume_scale;
   if (ws.info.pairs)
     for (int k = 0; k < ws.info.pairs->count; ++k) put_pair(*ws.info.pairs, k, out, put);
   if (ws.info.separation) {
@@ -315,7 +328,7 @@ NB_MODULE(_core, m) {
             const int monitored = info.separation ? info.separation->pairs.count : 0;
             require(out.shape(0) >= static_cast<size_t>(output_size(core.controller.robot(), pairs, monitored)),
                     "out is shorter than output_size()");
-            write_outputs(ws, out.data());
+            write_outputs(ws, core.carried, out.data());
             return nb::make_tuple(status_name(status), core.carried.stopped_periods, core.carried.latched,
                                   info.pairs ? pairs : -1, info.has_gaze, info.hessian_clipped,
                                   info.separation ? monitored : -1);
@@ -331,18 +344,12 @@ NB_MODULE(_core, m) {
              MatrixIn obstacles, bool has_human, const Vector& eye, const Vector& gaze, MatrixIn parts, bool measured,
              MatrixIn offsets, MatrixIn velocities) {
             require(eye.size() == 3 && gaze.size() == 3, "eye and gaze must hold 3 values");
-            require(parts.cols() == 7 && parts.rows() <= Human::kMaxParts, "parts must be (P, 7), P ≤ 9");
             require(offsets.cols() == 3 && velocities.cols() == 3, "offsets and velocities must be (N + 1, 3)");
             Scene scene;
             scene.obstacles.assign(obstacles);
             scene.has_human = has_human;
             scene.human = {eye, gaze};
-            scene.human.parts = static_cast<int>(parts.rows());
-            for (int k = 0; k < scene.human.parts; ++k) {
-              scene.human.part_a.col(k) = parts.row(k).segment<3>(0).transpose();
-              scene.human.part_b.col(k) = parts.row(k).segment<3>(3).transpose();
-              scene.human.part_radius[k] = parts(k, 6);
-            }
+            read_parts(parts, scene.human);
             scene.human.measured = measured;
             scene.offsets = offsets.transpose();
             scene.velocities = velocities.transpose();
@@ -377,7 +384,7 @@ NB_MODULE(_core, m) {
           "measured"_a, "offsets"_a, "velocities"_a,
           "A whole offline run (core/run.hpp) from rest at ``q0``: ``steps`` periods following one trajectory per "
           "end effector among the scenario's obstacles (29 values each) and, when ``has_human``, the person at "
-          "``eye`` looking along ``gaze`` with ``parts`` (a, b, radius: 7 values each) at t = 0, moved by "
+          "``eye`` looking along ``gaze`` with ``parts`` (a, b, radius, velocity, spread: 11 values each) at t = 0, moved by "
           "``offsets[k]`` at period k and at ``velocities[k]`` when ``measured`` ((N + 1, 3) each). Returns the "
           "result's rows as arrays, the statuses and the periods with clipped eigenvalues.")
       .def(
@@ -407,8 +414,8 @@ NB_MODULE(_core, m) {
             return problem;
           },
           "inputs"_a, "obstacles"_a, "rung"_a,
-          "For tests: the QP of fallback rung ``rung`` (0 to 4) as step assembles it, or None when a term "
-          "cannot form its block.")
+          "For tests: the QP of fallback rung ``rung`` (0 to 4; 5: the protective stop's) as step assembles "
+          "it, or None when a term cannot form its block.")
       .def(
           "inject_fault",
           [](Core& core, const std::string& kind, double value, long calls) {
@@ -452,8 +459,10 @@ NB_MODULE(_core, m) {
       .def(
           "set_scene",
           [](Live& live, MatrixIn obstacles, MatrixIn parts, bool human, const Vector3& eye, const Vector3& gaze,
-             bool measured, const Vector3& velocity) {
-            require(parts.cols() == 7 && parts.rows() <= Human::kMaxParts, "parts: expected (P, 7), P ≤ 9");
+             bool measured, double uncertainty) {
+            require(parts.cols() == Human::kPartValues && parts.rows() <= Human::kMaxParts,
+                    "parts: expected (P, 11), P ≤ 9");
+            require(std::isfinite(uncertainty) && uncertainty >= 0, "uncertainty: expected a number ≥ 0");
             Matrix scene = checked_obstacles(obstacles), body = parts;
             nb::gil_scoped_release release;
             LiveInputs* in;
@@ -464,18 +473,20 @@ NB_MODULE(_core, m) {
             in->eye = eye;
             in->gaze = gaze;
             in->measured = measured;
-            in->velocity = velocity;
+            in->uncertainty = uncertainty;
             in->scene_changed = true;
           },
-          "obstacles"_a, "parts"_a, "human"_a, "eye"_a, "gaze"_a, "measured"_a, "velocity"_a,
-          "The period's obstacles (29 values each) and the person: their body's parts (a, b, radius: 7 values "
-          "each), whether the period sees them, the eyes and gaze, and their velocity when ``measured``; each "
-          "period sweeps the parts for the damper and monitors them.")
+          "obstacles"_a, "parts"_a, "human"_a, "eye"_a, "gaze"_a, "measured"_a, "uncertainty"_a,
+          "The period's obstacles (29 values each) and the person: their body's parts (a, b, radius, velocity, "
+          "spread: 11 values each), whether the period sees them, the eyes and gaze, whether the velocities are "
+          "``measured``, and the estimate's position uncertainty [m]; each period sweeps the parts for the damper "
+          "and monitors them.")
       .def(
           "set_motion",
           [](Live& live, std::uint64_t sequence, bool running, int steps, std::optional<Trajectory> trajectory,
              double leg_time, bool goal_mode, std::optional<Vector> q, std::optional<Vector> previous_qd,
-             int stopped_periods, bool latched, double previous_ssm_scale, double pace, double sim_time) {
+             int stopped_periods, bool latched, double previous_ssm_scale, bool protective, double clear_time,
+             double resume_scale, double pace, double sim_time) {
             require(steps >= 0, "steps: expected a count ≥ 0");
             std::optional<FollowerState> state;
             if (q) {
@@ -488,6 +499,9 @@ NB_MODULE(_core, m) {
               state->controller.stopped_periods = stopped_periods;
               state->controller.latched = latched;
               state->controller.previous_ssm_scale = previous_ssm_scale;
+              state->controller.protective = protective;
+              state->controller.clear_time = clear_time;
+              state->controller.resume_scale = resume_scale;
               state->pace = pace;
             }
             nb::gil_scoped_release release;
@@ -509,10 +523,11 @@ NB_MODULE(_core, m) {
           },
           "sequence"_a, "running"_a, "steps"_a = 0, "trajectory"_a = nb::none(), "leg_time"_a = 0.0,
           "goal_mode"_a = false, "q"_a = nb::none(), "previous_qd"_a = nb::none(), "stopped_periods"_a = 0,
-          "latched"_a = false, "previous_ssm_scale"_a = 1.0, "pace"_a = 1.0, "sim_time"_a = 0.0,
+          "latched"_a = false, "previous_ssm_scale"_a = 1.0, "protective"_a = false, "clear_time"_a = 0.0,
+          "resume_scale"_a = 1.0, "pace"_a = 1.0, "sim_time"_a = 0.0,
           "From the next period: play or pause and ``steps`` single periods; with ``trajectory`` a new one to follow "
           "from ``leg_time``; with ``q`` a new state: the configuration, the controller's carried "
-          "command, stopped periods, latch and monitor's scale, the pace, at ``sim_time``.")
+          "command, stopped periods, latch, monitor's scale and protective stop, the pace, at ``sim_time``.")
       .def(
           "set_loop_mode",
           [](Live& live, bool back_and_forth) {

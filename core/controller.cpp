@@ -22,6 +22,14 @@ constexpr std::array<Rung, 5> kFallbacks = {{
     {Status::stopped, true, false, 0.0},
 }};
 
+// The protective stop's QP (solver/controller.py's HOLD): the hand held where it is (the task 0,
+// strict), the secondary objectives dropped; it never flees the path.
+Period held(Period period) {
+  period.secondary = false;
+  period.task_scale = 0.0;
+  return period;
+}
+
 Period on_rung(Period period, const Rung& rung) {
   if (rung.status == Status::ok) return period;
   period.force_relaxation = rung.force_relaxation;
@@ -83,7 +91,7 @@ const char* status_name(Status status) {
   switch (status) {
     case Status::ok: return "ok";
     case Status::ssm_slowdown: return "ssm_slowdown";
-    case Status::ssm_stop: return "ssm_stop";
+    case Status::protective_stop: return "protective_stop";
     case Status::singularity_slowdown: return "singularity_slowdown";
     case Status::singularity_stop: return "singularity_stop";
     case Status::relaxed: return "relaxed";
@@ -146,15 +154,45 @@ void Controller::scene(Period& period) {
   ws.scene.assign(*period.obstacles);
   if (period.human != nullptr) {
     const Human& human = *period.human;
-    const Vector3 velocity = human.measured ? human.velocity : Vector3::Zero();
-    const Vector3 sweep = velocity * ssm.values.reaction_time;
-    for (int k = 0; k < human.parts; ++k)
-      ws.scene.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k], velocity, sweep);
+    const double horizon = ssm.values.reaction_time;
+    for (int k = 0; k < human.parts; ++k) {
+      // Each part swept along its own velocity, its radius grown by the spread over the horizon.
+      const Vector3 velocity = human.measured ? Vector3(human.part_velocity.col(k)) : Vector3::Zero();
+      const double spread = human.measured ? human.part_spread[k] : 0.0;
+      ws.scene.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k] + spread * horizon,
+                           velocity, velocity * horizon);
+    }
   }
   period.obstacles = &ws.scene;
 }
 
-Controller::Scales Controller::begin(const Vector& q, Period& period, const ControllerState& state) {
+void Controller::watch_protective(const Period& period, const Separation* watch, ControllerState& state) {
+  const KinematicState& s = workspace_.state;
+  double clearance = std::numeric_limits<double>::infinity();
+  if (period.human != nullptr && s.capsule_a.allFinite() && s.capsule_b.allFinite()) {
+    if (watch != nullptr) {
+      clearance = watch->clearance(ssm.values);
+    } else {  // without monitoring the keep-out distance is the damper's d_s
+      const Separation& person = ssm.separation(s, *robot_, *period.human);
+      clearance = person.pairs.distance.head(person.pairs.count).minCoeff() - obstacle_avoidance.values.d_s;
+    }
+  }
+  if (clearance <= 0.0) {
+    state.protective = true;
+    state.clear_time = 0.0;
+  } else if (state.protective) {
+    state.clear_time = clearance >= kClearMargin ? state.clear_time + period.dt : 0.0;
+    state.protective = state.clear_time < kClearDwell - 1e-9;
+  }
+  state.resume_scale = state.protective ? 0.0 : py_min(state.resume_scale + period.dt / kResumeTime, 1.0);
+}
+
+Status Controller::hold(const Period& period) {
+  if (!solve(held(period))) workspace_.qd.setZero();
+  return Status::protective_stop;
+}
+
+Controller::Scales Controller::begin(const Vector& q, Period& period, ControllerState& state) {
   const int n = robot_->nv(), tasks = robot_->tasks();
   // The messages are built only on failure: nothing is allocated in a period.
   if (q.size() != n) throw InvalidInput("q must hold " + std::to_string(n) + " values");
@@ -192,33 +230,38 @@ Controller::Scales Controller::begin(const Vector& q, Period& period, const Cont
   // task asks of the arm near the person; its rows keep each pair's approach within v_max.
   const Separation* watch = ssm.monitor(ws.state, *robot_, period);
   if (watch != nullptr) scales.monitor = ssm.time_scale(*watch, ws.state, period, state.previous_ssm_scale);
-  period.task_scale = period.task_scale * scales.monitor;
+  watch_protective(period, watch, state);
+  period.task_scale = period.task_scale * scales.monitor * state.resume_scale;
   period.separation = watch;
   return scales;
 }
 
 Status Controller::step(const Vector& q, Period period, ControllerState& state) {
   Workspace& ws = workspace_;
-  const Scales scales = begin(q, period, state);
+  Scales scales = begin(q, period, state);
   Status status;
   if (state.latched) {
     status = Status::fault_latched;
     ws.qd.setZero();
     ws.info.clear();
+  } else if (state.protective) {
+    status = hold(period);
   } else {
-    status = fallback_ladder(period);
+    status = fallback_ladder(period, state);
   }
   // Solver tolerances are not limits; braking to rest is "0 clipped to the box".
   for (int j = 0; j < robot_->nv(); ++j) ws.qd[j] = np_min(np_max(ws.qd[j], ws.lower[j]), ws.upper[j]);
   state.stopped_periods = status == Status::stopped ? state.stopped_periods + 1 : 0;
   state.latched = state.latched || state.stopped_periods >= kLatchPeriods;
-  if (status == Status::ok && scales.monitor < 1.0)
-    status = scales.monitor == 0.0 ? Status::ssm_stop : Status::ssm_slowdown;
+  if (status == Status::protective_stop)
+    scales.guard = 0.0;  // the trajectory's clock stops where it is
+  else if (status == Status::ok && scales.monitor * state.resume_scale < 1.0)
+    status = Status::ssm_slowdown;
   else if (status == Status::ok && scales.guard < 1.0)
     status = scales.guard == 0.0 ? Status::singularity_stop : Status::singularity_slowdown;
   state.previous_qd = ws.qd;
   state.previous_ssm_scale = ws.ssm_scale = scales.monitor;
-  ws.time_scale = scales.guard * scales.monitor;
+  ws.time_scale = scales.guard * scales.monitor * state.resume_scale;
   return status;
 }
 
@@ -229,14 +272,29 @@ const KinematicState& Controller::kinematics(const Vector& q) {
 }
 
 bool Controller::assemble(const Vector& q, Period period, const ControllerState& state, int rung) {
-  require(rung >= 0 && rung < static_cast<int>(kFallbacks.size()), "rung must be 0 to 4");
-  begin(q, period, state);
-  return build(on_rung(period, kFallbacks[rung]));
+  const int rungs = static_cast<int>(kFallbacks.size());
+  require(rung >= 0 && rung <= rungs, "rung must be 0 to 5");
+  ControllerState carried = state;
+  begin(q, period, carried);
+  return build(rung == rungs ? held(period) : on_rung(period, kFallbacks[rung]));
 }
 
-Status Controller::fallback_ladder(const Period& period) {
-  for (const Rung& rung : kFallbacks)
+Status Controller::fallback_ladder(const Period& period, ControllerState& state) {
+  for (const Rung& rung : kFallbacks) {
     if (solve(on_rung(period, rung))) return rung.status;
+    if (rung.status == Status::ok && period.human != nullptr) {
+      // Failed only because of the person (it solves without them): the person stops the robot.
+      Period alone = period;
+      alone.obstacles = &workspace_.obstacles;
+      alone.separation = nullptr;
+      if (solve(alone)) {
+        state.protective = true;
+        state.clear_time = 0.0;
+        state.resume_scale = 0.0;
+        return hold(period);
+      }
+    }
+  }
   workspace_.qd.setZero();
   return Status::stopped;
 }

@@ -18,11 +18,12 @@
 
 namespace cobot {
 
-// ok, speed and separation monitoring or the guard slowing the task, or the fallback that ran.
+// ok, speed and separation monitoring or the guard slowing the task, the person stopping the
+// robot, or the fallback that ran.
 enum class Status {
   ok,
   ssm_slowdown,
-  ssm_stop,
+  protective_stop,
   singularity_slowdown,
   singularity_stop,
   relaxed,
@@ -36,14 +37,24 @@ const char* status_name(Status status);
 
 inline constexpr double kFeasibilityTolerance = 1e-6;  // largest constraint violation accepted from the solver
 inline constexpr int kLatchPeriods = 50;  // consecutive "stopped" periods after which the fault latches
+// The protective stop (docs/method.md §12.1), as solver/controller.py's CLEAR_MARGIN, CLEAR_DWELL
+// and RESUME_TIME: it holds until the person has been clear by the margin [m] for the dwell [s];
+// the task then comes back over the resume time [s].
+inline constexpr double kClearMargin = 0.05;
+inline constexpr double kClearDwell = 0.5;
+inline constexpr double kResumeTime = 0.5;
 
 // What the controller carries from one period to the next (solver/controller.py's
-// previous_qd, previous_ssm_scale, stopped_periods and latched).
+// previous_qd, previous_ssm_scale, stopped_periods, latched, protective, clear_time and
+// resume_scale).
 struct ControllerState {
   Vector previous_qd;
   double previous_ssm_scale = 1.0;  // speed and separation monitoring's s of the last period
   int stopped_periods = 0;
   bool latched = false;
+  bool protective = false;    // in a protective stop
+  double clear_time = 0.0;    // [s] the person has been clear for, in a protective stop
+  double resume_scale = 1.0;  // the task's scale coming back after a protective stop
 };
 
 // Every term's parameters, by scenario section.
@@ -113,8 +124,8 @@ class Controller {
   // InvalidInput for a wrong size.
   const KinematicState& kinematics(const Vector& q);
 
-  // The QP of fallback rung ``rung`` (0: the period as given) at ``q``, assembled into
-  // workspace().problem as step would; false when a term cannot form its block.
+  // The QP of fallback rung ``rung`` (0: the period as given; 5: the protective stop's) at ``q``,
+  // assembled into workspace().problem as step would; false when a term cannot form its block.
   bool assemble(const Vector& q, Period period, const ControllerState& state, int rung);
 
  private:
@@ -123,12 +134,16 @@ class Controller {
     double monitor = 1.0;  // speed and separation monitoring's
   };
   // The period with the box, the person among the obstacles, both scales and the separation
-  // filled in; the scales.
-  Scales begin(const Vector& q, Period& period, const ControllerState& state);
+  // filled in, the protective stop watched; the scales.
+  Scales begin(const Vector& q, Period& period, ControllerState& state);
+  // Enters, holds or leaves the protective stop from the person's clearance (docs/method.md §12.1).
+  void watch_protective(const Period& period, const Separation* watch, ControllerState& state);
+  // The protective stop's period: the QP that holds the task, else qd = 0.
+  Status hold(const Period& period);
   // ``period``'s obstacles and the person's parts, each swept over the prediction horizon
   // ssm.reaction_time and moving at the person's measured velocity (docs/method.md §4, §11).
   void scene(Period& period);
-  Status fallback_ladder(const Period& period);
+  Status fallback_ladder(const Period& period, ControllerState& state);
   bool build(const Period& period);
   bool solve(const Period& period);
 

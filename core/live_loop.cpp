@@ -140,14 +140,13 @@ void LiveLoop::take_inputs() {
     human_.parts = static_cast<int>(in.parts.rows());  // checked when written
     person_.count = 0;
     for (int k = 0; k < human_.parts; ++k) {
-      human_.part_a.col(k) = in.parts.row(k).segment<3>(0).transpose();
-      human_.part_b.col(k) = in.parts.row(k).segment<3>(3).transpose();
-      human_.part_radius[k] = in.parts(k, 6);
+      const Eigen::Matrix<double, 1, Human::kPartValues> row = in.parts.row(k);
+      human_.set_part(k, row.data());
       person_.add_capsule(human_.part_a.col(k), human_.part_b.col(k), human_.part_radius[k], Vector3::Zero(),
                           Vector3::Zero());
     }
     human_.measured = in.measured;
-    human_.velocity = in.velocity;
+    human_.uncertainty = in.uncertainty;
     in.scene_changed = false;
   }
   if (in.loop_mode_changed) {
@@ -221,7 +220,7 @@ void LiveLoop::measure(Status status, double solve_time_us) {
     const int closest = watch->closest;
     separation = watch->pairs.distance[closest];
     protective = protective_distance(watch->rows.row(closest).dot(ws.qd), watch->human_speed[closest],
-                                     controller_.ssm.values);
+                                     controller_.ssm.values, watch->estimated);
     robot_point = watch->pairs.p_robot.col(closest);
     person_point = watch->pairs.p_obstacle.col(closest);
   } else if (has_human_) {
@@ -255,6 +254,9 @@ void LiveLoop::measure(Status status, double solve_time_us) {
   out = put(out, gaze.point.transpose());
   out = put(out, robot_point.transpose());
   out = put(out, person_point.transpose());
+  *out++ = state_.controller.protective;
+  *out++ = state_.controller.clear_time;
+  *out++ = state_.controller.resume_scale;
   out = put(out, state_.q.transpose());
   put(out, ws.qd.transpose());
 }

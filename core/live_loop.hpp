@@ -39,15 +39,16 @@ struct LiveInputs {
   bool back_and_forth = true;  // at the trajectory's end: travel it back, else stop
 
   // The scene: the obstacles (packed as Obstacles::assign takes them, 29 numbers a row) and the
-  // person as the period of solver/compiled.py gives them to the core: their body's parts (a, b,
-  // radius: 7 numbers a row) and velocity, which each period sweeps for the damper and monitors
-  // (Controller::scene, SpeedSeparation::monitor).
+  // person as the period of solver/compiled.py gives them to the core: their body's parts
+  // (Human::kPartValues numbers a row: a, b, radius, velocity, spread) and the estimate's
+  // uncertainty, which each period sweeps for the damper and monitors (Controller::scene,
+  // SpeedSeparation::monitor).
   bool scene_changed = false;
   Matrix obstacles, parts;
   bool human = false;  // whether the period sees a person (not while stale)
   Vector3 eye = Vector3::Zero(), gaze = Vector3::UnitX();
-  bool measured = false;  // whether the person's velocity is measured
-  Vector3 velocity = Vector3::Zero();
+  bool measured = false;  // whether the person's velocities are measured
+  double uncertainty = 0.0;  // [m]
 
   bool parameters_changed = false;
   Parameters parameters;
@@ -60,8 +61,9 @@ struct LiveRow {
   // stopped periods, latched, manipulability m/m_max, gaze distance, view angle, min obstacle
   // distance, deviation, separation, protective distance (NaN: none), the monitor's scale, p_ee
   // (3), R_ee (9, row by row), reference position (3) and rotation (9), gaze point (3), the
-  // monitored closest pair's robot and person points (3 + 3, NaN: none)
-  static constexpr int kFixed = 18 + 3 + 9 + 3 + 9 + 3 + 6;
+  // monitored closest pair's robot and person points (3 + 3, NaN: none), the protective stop
+  // (whether in it, the time clear, the resume scale)
+  static constexpr int kFixed = 18 + 3 + 9 + 3 + 9 + 3 + 6 + 3;
   // then q (n), qd (n)
 };
 

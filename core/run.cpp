@@ -66,7 +66,7 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
       moved.eye = scene.human.eye + offset;
       moved.part_a.leftCols(parts) = scene.human.part_a.leftCols(parts).colwise() + offset;
       moved.part_b.leftCols(parts) = scene.human.part_b.leftCols(parts).colwise() + offset;
-      moved.velocity = scene.velocities.col(k);
+      if (scene.human.measured) moved.move_at(scene.velocities.col(k));
     }
     if (k < steps) {
       const auto start = std::chrono::steady_clock::now();
@@ -99,7 +99,8 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
       r.human_separation[k] = watch.pairs.distance[closest];
       if (ssm.enabled)  // Separation.protective under the row's qd
         r.protective_distance[k] =
-            protective_distance(watch.rows.row(closest).dot(r.qd.row(k)), watch.human_speed[closest], ssm);
+            protective_distance(watch.rows.row(closest).dot(r.qd.row(k)), watch.human_speed[closest], ssm,
+                                watch.estimated);
       r.gaze_distance[k] = closest_gaze_point(p_ee, moved.eye, moved.gaze, gaze.model, gaze.half_angle).distance;
       r.view_angle[k] = view_angle(p_ee, moved.eye, moved.gaze);
     }

@@ -62,6 +62,7 @@ COMPILED_TERMS = (
     SpeedSeparation,
 )
 SHAPES = {"sphere": 0.0, "capsule": 1.0, "box": 2.0}
+PART_VALUES = 11  # a part's row: a, b, radius, velocity, spread (core/terms/term.hpp)
 NO_OBSTACLES = np.zeros((0, 29))
 
 _robots: weakref.WeakKeyDictionary[RobotModel, Any] = weakref.WeakKeyDictionary()
@@ -118,10 +119,19 @@ def live_loop(robot: RobotModel, dt: float, spin: float):
 
 
 def parts_of(human: Human) -> np.ndarray:
-    """The person's figure as the core takes it (core/terms/term.hpp's Human): (P, 7) rows of
-    each part's a, b and radius, where they are now."""
+    """The person's figure as the core takes it (core/terms/term.hpp's Human::set_part): (P, 11)
+    rows of each part's a, b, radius, velocity and spread, where they are now (velocity and
+    spread 0 when not measured)."""
     capsules = human.figure().capsules()
-    return np.hstack((capsules.ends.reshape(-1, 6), capsules.radius[:, None]))
+    count = len(capsules)
+    velocity = np.zeros((count, 3)) if capsules.velocity is None else capsules.velocity
+    spread = np.zeros(count) if capsules.spread is None else capsules.spread
+    return np.hstack((capsules.ends.reshape(-1, 6), capsules.radius[:, None], velocity, spread[:, None]))
+
+
+def measured(human: Human | None) -> bool:
+    """Whether the core takes the person's parts' velocities as measured."""
+    return human is not None and human.figure().velocities is not None
 
 
 def packed(obstacles: list[Obstacle]) -> np.ndarray:
@@ -164,6 +174,7 @@ class LiveRow:
     separation, protective, ssm_scale = 15, 16, 17
     p_ee = slice(18, 21)
     person_pair = slice(45, 51)  # the monitored closest pair's robot point, then person point
+    protective_stop = slice(51, 54)  # in a protective stop, the time clear, the resume scale
     fixed = _core.LIVE_ROW_FIXED if _core is not None else 0  # then q (n), qd (n)
 
     @classmethod
@@ -189,13 +200,13 @@ class Inputs:
         start = 2 * n + 16
         self.targets = self._poses(start, tasks)
         self.references = self._poses(start + 12 * tasks, tasks)
-        # the person: the monitor's previous scale, velocity measured, part count; the velocity;
-        # each part's a, b and radius (core/bindings.cpp, read_person)
+        # the person: the monitor's previous scale, the protective stop (in it, time clear, resume
+        # scale), velocities measured, part count, uncertainty; each part's 11 values
+        # (core/bindings.cpp, read_person)
         start += 24 * tasks
-        self.person = self.array[start : start + 3]
-        self.velocity = self.array[start + 3 : start + 6]
-        self.parts = self.array[start + 6 : start + 6 + 7 * len(PARTS)].reshape(len(PARTS), 7)
-        assert start + 6 + 7 * len(PARTS) == size, "the core's inputs are not laid out as solver/compiled.py reads them"
+        self.person = self.array[start : start + 7]
+        self.parts = self.array[start + 7 : start + 7 + PART_VALUES * len(PARTS)].reshape(len(PARTS), PART_VALUES)
+        assert start + 7 + PART_VALUES * len(PARTS) == size, "the core's inputs are not as solver/compiled.py reads them"
 
     def _poses(self, start: int, tasks: int) -> tuple[np.ndarray, np.ndarray]:
         positions = self.array[start : start + 3 * tasks].reshape(tasks, 3)
@@ -217,14 +228,17 @@ class Inputs:
             human is not None,
             bool(period.references),
         )
-        self.person[0] = controller.previous_ssm_scale
+        self.person[:4] = (
+            controller.previous_ssm_scale,
+            controller.protective,
+            controller.clear_time,
+            controller.resume_scale,
+        )
         if human is not None:
             self.eye[:], self.gaze[:] = human.eye, human.gaze
             parts = parts_of(human)
             self.parts[: len(parts)] = parts
-            self.person[1:] = human.velocity is not None, len(parts)
-            if human.velocity is not None:
-                self.velocity[:] = human.velocity
+            self.person[4:] = measured(human), len(parts), human.uncertainty
         for (positions, rotations), poses in (
             (self.targets, (period.target, *period.other_targets)),
             (self.references, period.references),
@@ -249,6 +263,7 @@ class Outputs:
             "ends": (bodies, 2, 3),
             "gaze": (4,),
             "ssm_scale": (),
+            "protective": (3,),
         }
         self.slices, start = {}, 0
         for name, shape in self.shapes.items():
@@ -352,7 +367,7 @@ class CompiledPeriod:
             has_human=human is not None,
             eye=np.zeros(3) if human is None else human.eye,
             gaze=np.ones(3) if human is None else human.gaze,
-            parts=np.zeros((0, 7)) if human is None else parts_of(human),
+            parts=np.zeros((0, PART_VALUES)) if human is None else parts_of(human),
             measured=motion is not None,
             offsets=still if motion is None else np.array([motion.offset(t) for t in times]),
             velocities=still if motion is None else np.array([motion.velocity(t) for t in times]),
@@ -385,7 +400,7 @@ class CompiledPeriod:
         Updates the controller's previous command, monitor scale, stopped-period count and latch.
         """
         obstacles = self._fill(controller, q, period)
-        parts = int(self.inputs.person[2]) if period.human is not None else 0
+        parts = int(self.inputs.person[5]) if period.human is not None else 0
         bodies, n = len(self.robot.capsules), self.robot.nv
         out = np.empty(self.outputs.pairs + 12 * bodies * (len(obstacles) + parts) + (14 + n) * bodies * parts)
         status, stopped, latched, pairs, gaze, clipped, monitored = self.core.step(self.inputs.array, obstacles, out)
@@ -393,6 +408,9 @@ class CompiledPeriod:
         qd = views["qd"]
         controller.previous_qd, controller.stopped_periods, controller.latched = qd, stopped, latched
         controller.previous_ssm_scale = float(views["ssm_scale"])
+        protective, clear_time, resume_scale = views["protective"]
+        controller.protective, controller.clear_time = bool(protective), float(clear_time)
+        controller.resume_scale = float(resume_scale)
         info: dict[str, Any] = {}
         start = self.outputs.pairs
         if pairs >= 0:
@@ -402,7 +420,8 @@ class CompiledPeriod:
             rows = out[start : start + (14 + n) * monitored].reshape(monitored, 14 + n)
             watch = _pairs(rows[:, :12])
             closest = int(np.argmin(watch.distance))
-            info["separation"] = Separation(watch, rows[:, 12], rows[:, 13], rows[:, 14:], closest)
+            estimated = period.human.uncertainty
+            info["separation"] = Separation(watch, rows[:, 12], rows[:, 13], rows[:, 14:], closest, estimated)
         if gaze:
             info["gaze_point"], info["gaze_distance"] = views["gaze"][:3], float(views["gaze"][3])
         if clipped >= 0:

@@ -10,6 +10,7 @@ import numpy as np
 
 from solver import compiled
 from solver.errors import ModelError, ScenarioError
+from solver.geometry import segment_pairs
 from solver.kinematics import KinematicState
 from solver.qp import Layout, QpProblem, QpSolver
 from solver.robot import RobotModel
@@ -29,6 +30,13 @@ FALLBACKS = (
 FEASIBILITY_TOLERANCE = 1e-6  # largest constraint violation accepted from the solver
 FALLBACK_STATUSES = frozenset(name for name, _ in FALLBACKS[1:]) | {"fault_latched"}
 LATCH_PERIODS = 50  # consecutive "stopped" periods after which the fault latches until reset()
+# The protective stop (docs/method.md §12.1): the person, not the controller, stops the robot.
+# It holds until the person has been clear by this margin [m] for this long [s]; then the task
+# comes back over RESUME_TIME [s], as speed and separation monitoring's scale does.
+CLEAR_MARGIN = 0.05
+CLEAR_DWELL = 0.5
+RESUME_TIME = 0.5
+HOLD = {"secondary": False, "task_scale": 0.0}  # the protective stop's QP: the hand held where it is
 
 
 @dataclass
@@ -37,10 +45,10 @@ class Command:
 
     Attributes:
         qd: joint velocities to apply for one period [rad/s]; finite, inside the box.
-        status: ``ok``, ``ssm_slowdown`` / ``ssm_stop`` (speed and separation monitoring is
-            slowing or holding the task), ``singularity_slowdown`` / ``singularity_stop`` (the
-            guard is), or the fallback that ran (``relaxed``, ``tracking_only``,
-            ``task_scaled``, ``stopped``, ``fault_latched``).
+        status: ``ok``, ``ssm_slowdown`` (speed and separation monitoring is slowing the task),
+            ``protective_stop`` (the person stops the robot, docs/method.md §12.1),
+            ``singularity_slowdown`` / ``singularity_stop`` (the guard is), or the fallback that
+            ran (``relaxed``, ``tracking_only``, ``task_scaled``, ``stopped``, ``fault_latched``).
         solve_time_us: the whole period [µs].
         state: the kinematics at the period's start.
         info: what the terms measured (``pairs``, ``gaze_point``, ``separation``, ``hessian_clipped``, …).
@@ -85,6 +93,9 @@ class Controller:
         self.previous_ssm_scale = 1.0
         self.stopped_periods = 0
         self.latched = False
+        self.protective = False  # in a protective stop
+        self.clear_time = 0.0  # [s] the person has been clear for, in a protective stop
+        self.resume_scale = 1.0  # the task's scale coming back after a protective stop
 
     @property
     def joint_limits(self) -> JointLimits:
@@ -116,9 +127,7 @@ class Controller:
         if period.human is None:
             return period
         horizon = self.terms["ssm"].values["reaction_time"]
-        return replace(
-            period, obstacles=[*period.obstacles, *period.human.figure().obstacles(period.human.velocity, horizon)]
-        )
+        return replace(period, obstacles=[*period.obstacles, *period.human.figure().obstacles(horizon)])
 
     def step(self, q: np.ndarray, period: Period) -> Command:
         """Computes the command for one period from configuration ``q`` [rad].
@@ -136,6 +145,7 @@ class Controller:
         if self.compiled is not None and self.compiled.covers(self.terms, period):
             qd, status, state, info, scale = self.compiled.step(self, q, period)
             return Command(qd, status, (time.perf_counter() - start) * 1e6, state, info, scale)
+        given = period.obstacles
         period = self.scene(period)
         state = KinematicState(self.robot, q)
         if period.q_weight != self.terms[""].values["q_weight"]:
@@ -158,25 +168,67 @@ class Controller:
         watch = monitor.monitor(state, period)
         ssm_scale = 1.0 if watch is None else monitor.time_scale(watch, state, period, self.previous_ssm_scale)
         self.previous_ssm_scale = ssm_scale
-        period = replace(period, task_scale=period.task_scale * ssm_scale, separation=watch)
+        self._watch_protective(state, period, watch)
+        period = replace(period, task_scale=period.task_scale * ssm_scale * self.resume_scale, separation=watch)
         if self.latched:
             status, qd, info = "fault_latched", np.zeros(self.robot.nv), {}
+        elif self.protective:
+            status, qd, info = self._hold(state, period)
         else:
-            status, qd, info = self._fallback_ladder(state, period)
+            status, qd, info = self._fallback_ladder(state, period, given)
         # Solver tolerances are not limits; braking to rest is "0 clipped to the box".
         qd = np.minimum(np.maximum(qd, lower), upper)
         self.stopped_periods = self.stopped_periods + 1 if status == "stopped" else 0
         self.latched = self.latched or self.stopped_periods >= LATCH_PERIODS
-        if status == "ok" and ssm_scale < 1.0:
-            status = "ssm_stop" if ssm_scale == 0.0 else "ssm_slowdown"
+        if status == "protective_stop":
+            scale = 0.0  # the trajectory's clock stops where it is
+        elif status == "ok" and ssm_scale * self.resume_scale < 1.0:
+            status = "ssm_slowdown"
         elif status == "ok" and scale < 1.0:
             status = "singularity_stop" if scale == 0.0 else "singularity_slowdown"
         self.previous_qd = qd
-        return Command(qd, status, (time.perf_counter() - start) * 1e6, state, info, scale * ssm_scale)
+        time_scale = scale * ssm_scale * self.resume_scale
+        return Command(qd, status, (time.perf_counter() - start) * 1e6, state, info, time_scale)
 
-    def _fallback_ladder(self, state: KinematicState, period: Period) -> tuple[str, np.ndarray, dict]:
+    def _watch_protective(self, state: KinematicState, period: Period, watch) -> None:
+        """Enters the protective stop while the person is inside the keep-out distance (some pair
+        with d ≤ S_p at rest), leaves it once they have been clear by CLEAR_MARGIN for CLEAR_DWELL,
+        and brings the task back over RESUME_TIME after (docs/method.md §12.1). Without monitoring
+        the keep-out distance is the damper's security distance d_s."""
+        if period.human is None or not np.isfinite(state.capsule_ends).all():
+            clearance = np.inf
+        elif watch is not None:
+            clearance = float(np.min(watch.keep_out(self.terms["ssm"].values)))
+        else:
+            parts = period.human.figure().capsules()
+            pairs = segment_pairs(state.capsule_ends, self.robot.capsule_radii, parts.ends, parts.radius)
+            clearance = float(pairs.distance.min()) - self.terms["collision"].values["d_s"]
+        if clearance <= 0.0:
+            self.protective, self.clear_time = True, 0.0
+        elif self.protective:
+            self.clear_time = self.clear_time + period.dt if clearance >= CLEAR_MARGIN else 0.0
+            self.protective = self.clear_time < CLEAR_DWELL - 1e-9
+        if self.protective:
+            self.resume_scale = 0.0
+        else:
+            self.resume_scale = min(self.resume_scale + period.dt / RESUME_TIME, 1.0)
+
+    def _hold(self, state: KinematicState, period: Period) -> tuple[str, np.ndarray, dict]:
+        """The protective stop's period: the QP that holds the hand where it is (the task 0, strict)
+        and keeps every constraint, so the arm gives way to the person within its limits where its
+        redundancy can, else qd = 0 (clipped to the box by the caller: the fastest braking
+        allowed). The hand never leaves the path to flee: the trajectory resumes from it."""
+        qd, info = self._solve(state, replace(period, **HOLD))
+        return "protective_stop", np.zeros(self.robot.nv) if qd is None else qd, info
+
+    def _fallback_ladder(
+        self, state: KinematicState, period: Period, given: list
+    ) -> tuple[str, np.ndarray, dict]:
         """Solves each rung of FALLBACKS in turn; qd = 0 (``stopped``, clipped to the box by
-        the caller: the fastest braking allowed) when every rung fails."""
+        the caller: the fastest braking allowed) when every rung fails. When the period fails only
+        because of the person (it solves with ``given``, the obstacles without the person, and no
+        monitoring), the person stops the robot: the protective stop, not a fallback
+        (docs/method.md §12.1)."""
         info: dict[str, Any] = {}
         for status, changes in FALLBACKS:
             if "task_scale" in changes:  # the rungs scale the task further down
@@ -184,6 +236,11 @@ class Controller:
             qd, info = self._solve(state, replace(period, **changes) if changes else period)
             if qd is not None:
                 return status, qd, info
+            if not changes and period.human is not None:
+                alone, _ = self._solve(state, replace(period, obstacles=given, separation=None))
+                if alone is not None:
+                    self.protective, self.clear_time, self.resume_scale = True, 0.0, 0.0
+                    return self._hold(state, period)
         return "stopped", np.zeros(self.robot.nv), info
 
     def _solve(self, state: KinematicState, period: Period) -> tuple[np.ndarray | None, dict]:

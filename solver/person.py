@@ -54,11 +54,17 @@ class Capsules:
         names: (P,) part names (``head``, ``torso``, ``forearm_left``, …), in the order of :data:`PARTS`.
         ends: (P, 2, 3) each part's segment ends [m]; the head's two ends coincide.
         radius: (P,) [m].
+        velocity: (P, 3) each part's velocity, the mean of its two joints' [m/s], or None when the
+            body's velocity is not measured.
+        spread: (P,) half the difference of its two joints' speeds, ½‖v_b − v_a‖ [m/s]: no point of
+            the part moves faster than ``velocity`` by more (docs/method.md §11).
     """
 
     names: tuple[str, ...]
     ends: np.ndarray
     radius: np.ndarray
+    velocity: np.ndarray | None = None
+    spread: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.names)
@@ -73,10 +79,13 @@ class Body:
     Attributes:
         joints: joint name (one of :data:`JOINTS`) → world position [m], (3,) arrays.
         radii: radius key (one of :data:`RADII`) → radius [m], every key present.
+        velocities: joint name → velocity [m/s] for every joint in ``joints`` (an estimate's,
+            docs/method.md §13), or None when the body's velocity is not measured.
     """
 
     joints: dict[str, np.ndarray]
     radii: dict[str, float]
+    velocities: dict[str, np.ndarray] | None = None
 
     @classmethod
     def from_dict(cls, joints: dict[str, list[float]], radii: dict[str, float] | None = None) -> Body:
@@ -89,43 +98,63 @@ class Body:
         """This body, with its head at ``eye`` [m] when it has no ``head`` joint."""
         if "head" in self.joints:
             return self
-        return Body({"head": np.asarray(eye, float), **self.joints}, self.radii)
+        joints = {"head": np.asarray(eye, float), **self.joints}
+        if self.velocities is None:
+            return Body(joints, self.radii)
+        # the eyes move with the body: at the neck's velocity, else the mean joint's
+        known = [self.velocities[name] for name in self.joints]
+        head = self.velocities.get("neck", np.mean(known, axis=0) if known else np.zeros(3))
+        return Body(joints, self.radii, {"head": head, **self.velocities})
+
+    def with_velocity(self, velocity: np.ndarray) -> Body:
+        """This body with every joint moving at ``velocity`` [m/s] (a person translating as a whole)."""
+        v = np.asarray(velocity, float)
+        return Body(self.joints, self.radii, {name: v for name in self.joints})
 
     def capsules(self) -> Capsules:
-        """The parts this body has, where they are now."""
+        """The parts this body has, where they are now, with their velocities when measured."""
         parts = [p for p in PARTS if p[2] in self.joints and p[3] in self.joints]
         ends = np.array([(self.joints[a], self.joints[b]) for _, _, a, b in parts]).reshape(-1, 2, 3)
-        return Capsules(tuple(p[0] for p in parts), ends, np.array([self.radii[p[1]] for p in parts]))
+        radius = np.array([self.radii[p[1]] for p in parts])
+        names = tuple(p[0] for p in parts)
+        if self.velocities is None:
+            return Capsules(names, ends, radius)
+        ends_velocity = np.array([(self.velocities[a], self.velocities[b]) for _, _, a, b in parts]).reshape(-1, 2, 3)
+        spread = 0.5 * np.linalg.norm(ends_velocity[:, 1] - ends_velocity[:, 0], axis=1)
+        return Capsules(names, ends, radius, ends_velocity.mean(axis=1), spread)
 
     def moved(self, offset: np.ndarray) -> Body:
-        """The body translated by ``offset`` [m]."""
-        return Body({name: p + offset for name, p in self.joints.items()}, self.radii)
+        """The body translated by ``offset`` [m] (its velocities kept)."""
+        return Body({name: p + offset for name, p in self.joints.items()}, self.radii, self.velocities)
 
-    def obstacles(self, velocity: np.ndarray | None, horizon: float) -> list[Obstacle]:
-        """The parts as obstacles for the distance damper: each capsule swept along
-        ``velocity · horizon`` (the union of its translates over the horizon), moving at ``velocity``.
+    def obstacles(self, horizon: float) -> list[Obstacle]:
+        """The parts as obstacles for the distance damper: each capsule swept along its velocity
+        times ``horizon`` (the union of its translates over the horizon), moving at that velocity,
+        its radius grown by ``spread · horizon`` so that the sweep holds a part whose two ends move
+        differently (docs/method.md §11).
 
-        With ``velocity`` None (or a zero horizon) they are the body where it is: a keep-out
-        volume of the last known body, say.
+        Without measured velocities (or with a zero horizon) they are the body where it is: a
+        keep-out volume of the last known body, say.
 
         Args:
-            velocity: the person's velocity [m/s], or None when it is not measured (no sweep, at rest).
             horizon: the prediction horizon [s].
         """
-        v = np.zeros(3) if velocity is None else np.asarray(velocity, float)
         capsules = self.capsules()
+        count = len(capsules)
+        velocity = np.zeros((count, 3)) if capsules.velocity is None else capsules.velocity
+        spread = np.zeros(count) if capsules.spread is None else capsules.spread
         return [
             Obstacle(
                 f"person.{name}",
                 "capsule",
                 a=a.copy(),
                 b=b.copy(),
-                radius=float(r),
+                radius=float(r + s * horizon),
                 center=(a + b) / 2,
                 velocity=v.copy(),
                 sweep=v * horizon,
             )
-            for name, (a, b), r in zip(capsules.names, capsules.ends, capsules.radius)
+            for name, (a, b), r, v, s in zip(capsules.names, capsules.ends, capsules.radius, velocity, spread)
         ]
 
 

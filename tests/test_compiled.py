@@ -193,18 +193,24 @@ def controller_after(robot, values, backend: str, carried) -> Controller:
 
 
 def python_problems(robot, values, q, carried, period):
-    """The QP of every rung of the Python ladder: its solver is replaced by one that records
-    the problem and fails, so that every rung is assembled."""
+    """The QP of every rung of the Python ladder by rung: its solver is replaced by one that
+    records the problem and fails, so that every rung is assembled. With a person, the ladder also
+    asks whether the period solves without them, after the first rung: that problem is left out.
+    A person inside the keep-out distance starts a protective stop, whose one QP is "rung" RUNGS."""
     controller = controller_after(robot, values, "python", carried)
     problems = []
     with mock.patch.object(QpSolver, "solve", lambda self, problem: problems.append(problem)):
         controller.step(q, period)
-    return problems
+    if controller.protective and len(problems) == 1:
+        return {RUNGS: problems[0]}
+    if period.human is not None:
+        del problems[1]
+    return dict(enumerate(problems))
 
 
 def compiled_problems(robot, values, q, carried, period):
     controller = controller_after(robot, values, "compiled", carried)
-    return [controller.compiled.assemble(controller, q, period, rung) for rung in range(RUNGS)]
+    return [controller.compiled.assemble(controller, q, period, rung) for rung in range(RUNGS + 1)]
 
 
 def relative_deviation(expected: np.ndarray, actual: np.ndarray) -> float:
@@ -271,9 +277,9 @@ def assert_same_qp(situation) -> None:
     robot, values, q, carried, period = situation
     expected = python_problems(robot, values, q, carried, period)
     actual = compiled_problems(robot, values, q, carried, period)
-    assert len(expected) == RUNGS and all(p is not None for p in actual)
-    for rung, (python, core) in enumerate(zip(expected, actual)):
-        python, core = arrays({name: getattr(python, name) for name in ARRAYS}), arrays(core)
+    assert len(expected) in (1, RUNGS) and all(p is not None for p in actual)
+    for rung, python in expected.items():
+        python, core = arrays({name: getattr(python, name) for name in ARRAYS}), arrays(actual[rung])
         for name in ARRAYS:
             deviation = relative_deviation(python[name], core[name])
             assert deviation <= tolerance(values, name, rung), f"rung {rung}, {name}: {deviation:.3g}"

@@ -187,7 +187,7 @@ def test_a_run_the_core_cannot_make_is_refused_naming_the_input():
         has_human=True,
         eye=np.zeros(3),
         gaze=np.ones(3),
-        parts=np.array([[1.0, 0, 0, 1.0, 0, 0, 0.1]]),
+        parts=np.array([[1.0, 0, 0, 1.0, 0, 0, 0.1, 0, 0, 0, 0]]),
         measured=True,
         offsets=np.zeros((4, 3)),
         velocities=np.zeros((4, 3)),
@@ -200,7 +200,7 @@ def test_a_run_the_core_cannot_make_is_refused_naming_the_input():
         ({"obstacles": np.zeros((1, 25))}, "obstacles"),
         ({"eye": np.zeros(2)}, "eye"),
         ({"parts": np.zeros((1, 6))}, "parts"),
-        ({"parts": np.zeros((0, 7))}, "parts"),
+        ({"parts": np.zeros((0, 11))}, "parts"),
         ({"offsets": np.zeros((3, 3))}, "offsets"),
         ({"velocities": np.zeros((4, 2))}, "velocities"),
     ):

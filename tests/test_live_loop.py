@@ -83,7 +83,7 @@ def test_handed_to_the_compiled_loop_while_monitoring_slows_it_the_scale_carries
     for _ in range(3000):
         reference.tick()
         session.tick()
-        stopped = stopped or reference.last.status == "ssm_stop"
+        stopped = stopped or reference.last.status == "protective_stop"
         if stopped and 0.0 < reference.controller.previous_ssm_scale < 0.5:
             break
     else:

@@ -210,7 +210,7 @@ def test_robot_to_body_distances_match_brute_force_sampling():
         reach = state.capsule_ends.reshape(-1, 3).mean(axis=0)
         body = Body.from_dict({k: (np.array(p) - [1.05, -0.6, 0.3] + reach).tolist() for k, p in BODY.items()})
         for velocity in (None, rng.normal(size=3)):
-            parts = body.obstacles(velocity, 0.2)
+            parts = (body if velocity is None else body.with_velocity(velocity)).obstacles(0.2)
             pairs = capsule_pairs(state.capsule_ends, robot.capsule_radii, parts, np.inf)
             assert len(pairs) == len(robot.capsule_radii) * len(parts)
             for i, j, d in zip(pairs.body, pairs.obstacle, pairs.distance):

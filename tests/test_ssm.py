@@ -180,15 +180,18 @@ SCENARIOS = {
             "body": standing(1.35, -0.89, np.pi),
         },
     },
-    "a person beside the path, walking across it": {
+    "a person beside the path, walking across it and back": {
         "name": "across",
         "q0": Q_HOME,
-        "trajectory": {"duration": 4.0, "goal": {"offset": [0.15, 0.1, 0.1]}},
+        "trajectory": {"duration": 5.0, "goal": {"offset": [0.15, 0.1, 0.1]}},
         "human": {
-            "eye": [0.95, -1.35, 0.64],
+            "eye": [1.1, -1.35, 0.64],
             "gaze": [-0.5, 1.0, -0.4],
-            "body": standing(0.95, -1.35, np.radians(120)),
-            "motion": [{"from": 0.5, "to": 2.0, "velocity": [-0.1, 0.5, 0.0]}],
+            "body": standing(1.1, -1.35, np.radians(120)),
+            "motion": [
+                {"from": 0.5, "to": 2.0, "velocity": [-0.1, 0.5, 0.0]},
+                {"from": 2.3, "to": 3.3, "velocity": [0.1, -0.5, 0.0]},
+            ],
         },
         "ssm": {"enabled": True},
     },
@@ -229,11 +232,11 @@ def test_s5_slows_stops_resumes_and_reaches_its_goal_without_a_fallback():
     status, scale = result["status"][:-1], np.array(result["speed_scale"][:-1])
     assert result["summary"]["fallbacks"] == 0
     first_slow = status.index("ssm_slowdown")
-    first_stop = status.index("ssm_stop")
-    last_stop = len(status) - 1 - status[::-1].index("ssm_stop")
+    first_stop = status.index("protective_stop")
+    last_stop = len(status) - 1 - status[::-1].index("protective_stop")
     assert first_slow < first_stop < last_stop  # it slows before it stops ...
     assert 0 < scale[first_slow] < 1 and np.all(
-        scale[first_stop : last_stop + 1][np.array(status[first_stop : last_stop + 1]) == "ssm_stop"] == 0
+        scale[first_stop : last_stop + 1][np.array(status[first_stop : last_stop + 1]) == "protective_stop"] == 0
     )
     assert last_stop - first_stop >= 150  # ... stays stopped while the person stands within reach ...
     assert "ok" in status[last_stop:] and scale[-1] == 1.0  # ... and resumes, on its own, once they leave
@@ -252,7 +255,7 @@ def test_the_speed_scale_is_one_far_away_and_zero_when_the_margin_is_gone():
     state = KinematicState(robot, np.array(Q_HOME))
     target = pin.SE3(state.R_ee, state.p_ee + [1e-4, 0, 0])  # toward +x at 1 cm/s, from rest
     body = {"neck": [0.0, 0.0, 0.45], "pelvis": [0.0, 0.0, -0.05]}
-    for gap, expected, status in [(1.0, 1.0, "ok"), (0.12, 0.0, "ssm_stop")]:
+    for gap, expected, status in [(1.0, 1.0, "ok"), (0.12, 0.0, "protective_stop")]:
         controller = Controller(
             robot, 0.01, {"ssm": {"enabled": True}, "collision": {"enabled": False}}, backend="python"
         )

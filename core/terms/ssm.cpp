@@ -5,19 +5,29 @@
 
 namespace cobot {
 
-double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values) {
+double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values,
+                     double estimated) {
   // The positive root of v²/(2a) + v·(T_r + v_h/a) + (v_h·T_r + C + Z − d) = 0, as 2·margin /
   // (b + √(b² + 2·margin/a)): without cancellation.
   const double t_r = values.reaction_time, a = values.deceleration;
   const double b = t_r + human_speed / a;
-  const double margin = distance - human_speed * t_r - values.intrusion - values.uncertainty;  // d − S_p(0)
+  const double margin =
+      distance - human_speed * t_r - values.intrusion - values.uncertainty - estimated;  // d − S_p(0)
   return margin > 0 ? 2 * margin / (b + std::sqrt(b * b + 2 * np_max(margin, 0.0) / a)) : 0.0;
 }
 
-double protective_distance(double v_r, double v_h, const SpeedSeparationParameters& values) {
+double protective_distance(double v_r, double v_h, const SpeedSeparationParameters& values, double estimated) {
   v_r = np_max(v_r, 0.0);
   const double t_r = values.reaction_time, a = values.deceleration;
-  return v_h * (t_r + v_r / a) + v_r * t_r + v_r * v_r / (2 * a) + values.intrusion + values.uncertainty;
+  const double z = values.uncertainty + estimated;
+  return v_h * (t_r + v_r / a) + v_r * t_r + v_r * v_r / (2 * a) + values.intrusion + z;
+}
+
+double Separation::clearance(const SpeedSeparationParameters& values) const {
+  double clearance = std::numeric_limits<double>::infinity();
+  for (int p = 0; p < pairs.count; ++p)
+    clearance = np_min(clearance, pairs.distance[p] - protective_distance(0.0, human_speed[p], values, estimated));
+  return clearance;
 }
 
 SpeedSeparation::SpeedSeparation(const Robot& robot)
@@ -48,10 +58,16 @@ const Separation& SpeedSeparation::separation(const KinematicState& state, const
     keep_.resize(count);
   }
   s.closest = 0;
+  s.estimated = human.uncertainty;
   for (int p = 0; p < count; ++p) {
-    // v_h: the measured velocity's component toward the robot, at least 0, or the assumed speed.
-    s.human_speed[p] = human.measured ? np_max(-s.pairs.normal.col(p).dot(human.velocity), 0.0) : values.human_speed;
-    s.allowed[p] = allowed_speed(s.pairs.distance[p], s.human_speed[p], values);
+    // v_h: the fastest approach of any point of the pair's part, −nᵀ v_part + spread, at least 0,
+    // or the assumed speed.
+    const int part = s.pairs.obstacle[p];
+    s.human_speed[p] =
+        human.measured
+            ? np_max(-s.pairs.normal.col(p).dot(human.part_velocity.col(part)) + human.part_spread[part], 0.0)
+            : values.human_speed;
+    s.allowed[p] = allowed_speed(s.pairs.distance[p], s.human_speed[p], values, s.estimated);
     if (s.pairs.distance[p] < s.pairs.distance[s.closest]) s.closest = p;
   }
   approach_rows(state, robot, s.pairs, s.rows);

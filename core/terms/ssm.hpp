@@ -25,11 +25,13 @@ struct SpeedSeparationParameters {
 
 // v_max(d) ≥ 0: the robot speed toward the person at which S_p = d, 0 where even v_r = 0 gives
 // S_p ≥ d (docs/method.md §12).
-double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values);
+// ``estimated`` is the estimate's position uncertainty, added to Z [m] (docs/method.md §13).
+double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values,
+                     double estimated = 0.0);
 
 // S_p = v_h·(T_r + v_r/a) + v_r·T_r + v_r²/(2a) + C + Z [m], with v_r clipped at 0 (moving away
 // counts as still) (docs/method.md §12).
-double protective_distance(double v_r, double v_h, const SpeedSeparationParameters& values);
+double protective_distance(double v_r, double v_h, const SpeedSeparationParameters& values, double estimated = 0.0);
 
 // The robot and the person at one configuration (solver/terms/ssm.py's Separation): every
 // (robot capsule, body part) pair, ``pairs.obstacle`` indexing the person's parts.
@@ -39,6 +41,11 @@ struct Separation {
   Vector allowed;      // (P,) v_max(d) per pair [m/s]
   Matrix rows;         // (P, n) nᵀ J_p(q, p_robot) per pair
   int closest = 0;     // the pair with the smallest distance
+  double estimated = 0.0;  // the person's position uncertainty added to Z [m]
+
+  // min over pairs of d − S_p(v_r = 0) [m]: ≤ 0 while the person is inside the keep-out
+  // distance (docs/method.md §12.1).
+  double clearance(const SpeedSeparationParameters& values) const;
 };
 
 // S ≥ S_p(v_r) between the robot and the person, by the task's time scale and one row per close pair.

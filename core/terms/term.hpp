@@ -20,8 +20,30 @@ struct Human {
   int parts = 0;
   Eigen::Matrix<double, 3, kMaxParts> part_a, part_b;
   Eigen::Matrix<double, kMaxParts, 1> part_radius;
-  bool measured = false;              // whether the velocity is measured
-  Vector3 velocity = Vector3::Zero();  // the whole person's velocity [m/s], when measured
+  bool measured = false;  // whether the parts' velocities are measured
+  // Each part's velocity, the mean of its joints' [m/s], and half the difference of their
+  // speeds ½‖v_b − v_a‖ [m/s] (solver/person.py's Capsules), when measured.
+  Eigen::Matrix<double, 3, kMaxParts> part_velocity = Eigen::Matrix<double, 3, kMaxParts>::Zero();
+  Eigen::Matrix<double, kMaxParts, 1> part_spread = Eigen::Matrix<double, kMaxParts, 1>::Zero();
+  double uncertainty = 0.0;  // the estimate's position uncertainty added to Z [m] (docs/method.md §13)
+
+  // A part's row as solver/compiled.py's parts_of packs it: a (3), b (3), radius, velocity (3),
+  // spread: kPartValues numbers.
+  static constexpr int kPartValues = 11;
+  void set_part(int k, const double* row) {
+    part_a.col(k) = Eigen::Map<const Vector3>(row);
+    part_b.col(k) = Eigen::Map<const Vector3>(row + 3);
+    part_radius[k] = row[6];
+    part_velocity.col(k) = Eigen::Map<const Vector3>(row + 7);
+    part_spread[k] = row[10];
+  }
+
+  // Every part moving at ``velocity`` [m/s] (a person translating as a whole), measured.
+  void move_at(const Vector3& velocity) {
+    measured = true;
+    part_velocity.colwise() = velocity;
+    part_spread.setZero();
+  }
 };
 
 struct Separation;

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -25,24 +25,31 @@ class Human:
         body: the body (:class:`solver.person.Body`), or None: then the person is the head sphere
             at the eyes, with the default radius.
         velocity: the whole person's measured velocity [m/s], or None when it is not measured:
-            then the damper takes the person as still and speed and separation monitoring
-            assumes ``ssm.human_speed`` toward the robot.
+            then, unless the body carries its joints' own velocities (an estimate's), the damper
+            takes the person as still and speed and separation monitoring assumes
+            ``ssm.human_speed`` toward the robot.
+        uncertainty: how far the person may be from where the data puts them [m] (the
+            estimate's, docs/method.md §13), added to speed and separation monitoring's Z.
     """
 
     eye: np.ndarray
     gaze: np.ndarray
     body: Body | None = None
     velocity: np.ndarray | None = None
+    uncertainty: float = 0.0
 
     def figure(self) -> Body:
         """The body the robot keeps clear of: ``body`` (its head at the eyes if it has none),
-        or the head sphere at the eyes."""
-        return (self.body or Body.from_dict({})).with_head(self.eye)
+        or the head sphere at the eyes; moving at ``velocity`` when its joints carry none."""
+        figure = (self.body or Body.from_dict({})).with_head(self.eye)
+        if figure.velocities is None and self.velocity is not None:
+            return figure.with_velocity(self.velocity)
+        return figure
 
     def moved(self, offset: np.ndarray) -> Human:
-        """The person translated by ``offset`` [m] (eyes and body; gaze and velocity kept)."""
+        """The person translated by ``offset`` [m] (eyes and body; gaze, velocity and uncertainty kept)."""
         body = None if self.body is None else self.body.moved(offset)
-        return Human(self.eye + offset, self.gaze, body, self.velocity)
+        return replace(self, eye=self.eye + offset, body=body)
 
 
 @dataclass

@@ -29,7 +29,9 @@ SPEED_FLOOR = 0.1  # [m/s] the scale compares v_max with the task's approach spe
 RESUME_TIME = 0.5  # [s] the scale rises from 0 to 1 in no less than this (falling, it is never held back)
 
 
-def protective_distance(v_r: np.ndarray | float, v_h: np.ndarray | float, values: dict[str, Any]) -> np.ndarray:
+def protective_distance(
+    v_r: np.ndarray | float, v_h: np.ndarray | float, values: dict[str, Any], estimated: float = 0.0
+) -> np.ndarray:
     """S_p = v_h·(T_r + v_r/a) + v_r·T_r + v_r²/(2a) + C + Z [m], with v_r clipped at 0 (moving away
     counts as still) (docs/method.md §12).
 
@@ -38,19 +40,21 @@ def protective_distance(v_r: np.ndarray | float, v_h: np.ndarray | float, values
         v_h: the person's speed toward the robot [m/s].
         values: the ``ssm`` section (``reaction_time`` T_r, ``deceleration`` a, ``intrusion`` C,
             ``uncertainty`` Z).
+        estimated: the estimate's own position uncertainty, added to Z [m] (docs/method.md §13).
     """
     v_r = np.maximum(v_r, 0.0)
     t_r, a = values["reaction_time"], values["deceleration"]
-    return v_h * (t_r + v_r / a) + v_r * t_r + v_r**2 / (2 * a) + values["intrusion"] + values["uncertainty"]
+    z = values["uncertainty"] + estimated
+    return v_h * (t_r + v_r / a) + v_r * t_r + v_r**2 / (2 * a) + values["intrusion"] + z
 
 
-def allowed_speed(distance: np.ndarray, v_h: np.ndarray, values: dict[str, Any]) -> np.ndarray:
+def allowed_speed(distance: np.ndarray, v_h: np.ndarray, values: dict[str, Any], estimated: float = 0.0) -> np.ndarray:
     """v_max(d) ≥ 0: the robot speed toward the person at which S_p = d, the root of
     v²/(2a) + v·(T_r + v_h/a) + (v_h·T_r + C + Z − d) = 0; 0 where even v_r = 0 gives S_p ≥ d
-    (docs/method.md §12)."""
+    (docs/method.md §12); ``estimated`` is added to Z as in :func:`protective_distance`."""
     t_r, a = values["reaction_time"], values["deceleration"]
     b = t_r + v_h / a
-    margin = distance - v_h * t_r - values["intrusion"] - values["uncertainty"]  # d − S_p(0)
+    margin = distance - v_h * t_r - values["intrusion"] - values["uncertainty"] - estimated  # d − S_p(0)
     # 2·margin / (b + √(b² + 2·margin/a)): the positive root, without cancellation
     # (divided only where margin > 0: with T_r = v_h = 0 the denominator is 0 elsewhere)
     denominator = b + np.sqrt(b * b + 2 * np.maximum(margin, 0.0) / a)
@@ -64,11 +68,13 @@ class Separation:
     Attributes:
         pairs: every (robot capsule, body part) pair: ``pairs.obstacle`` indexes the parts of
             ``Human.figure().capsules()``; distances, closest points, normals n (robot → person).
-        human_speed: (P,) v_h per pair: the measured velocity's component toward the robot
-            (at least 0), or ``ssm.human_speed`` when the velocity is not measured [m/s].
+        human_speed: (P,) v_h per pair: the fastest approach of any point of the pair's body part,
+            −nᵀ v_part + spread, at least 0, from the measured velocities, or ``ssm.human_speed``
+            when they are not measured [m/s].
         allowed: (P,) v_max(d) per pair [m/s].
         rows: (P, n) nᵀ J_p(q, p_robot): the robot's speed toward the person per unit of qd.
         closest: index of the pair with the smallest distance.
+        estimated: the person's position uncertainty added to Z [m] (``Human.uncertainty``).
     """
 
     pairs: Pairs
@@ -76,6 +82,7 @@ class Separation:
     allowed: np.ndarray
     rows: np.ndarray
     closest: int
+    estimated: float = 0.0
 
     @property
     def distance(self) -> float:
@@ -88,19 +95,27 @@ class Separation:
 
     def protective(self, qd: np.ndarray, values: dict[str, Any]) -> float:
         """S_p at the closest pair under ``qd`` [m]."""
-        return float(protective_distance(self.approach(qd), self.human_speed[self.closest], values))
+        return float(protective_distance(self.approach(qd), self.human_speed[self.closest], values, self.estimated))
+
+    def keep_out(self, values: dict[str, Any]) -> np.ndarray:
+        """(P,) how much farther each pair is than S_p at rest, d − S_p(v_r = 0) [m]: the person is
+        inside the keep-out distance where one is ≤ 0 (docs/method.md §12.1)."""
+        return self.pairs.distance - protective_distance(0.0, self.human_speed, values, self.estimated)
 
 
 def separation(state: KinematicState, human: Human, values: dict[str, Any]) -> Separation:
     """The robot at ``state`` against the person where they are now (``values``: the ``ssm`` section)."""
     parts = human.figure().capsules()
     pairs = segment_pairs(state.capsule_ends, state.robot.capsule_radii, parts.ends, parts.radius)
-    if human.velocity is None:
+    if parts.velocity is None:
         v_h = np.full(len(pairs), values["human_speed"])
     else:
-        v_h = np.maximum(-pairs.normal @ human.velocity, 0.0)
+        part = pairs.obstacle
+        v_h = np.maximum(-np.einsum("pi,pi->p", pairs.normal, parts.velocity[part]) + parts.spread[part], 0.0)
     rows = approach_rows(state, pairs)
-    return Separation(pairs, v_h, allowed_speed(pairs.distance, v_h, values), rows, int(np.argmin(pairs.distance)))
+    estimated = human.uncertainty
+    allowed = allowed_speed(pairs.distance, v_h, values, estimated)
+    return Separation(pairs, v_h, allowed, rows, int(np.argmin(pairs.distance)), estimated)
 
 
 class SpeedSeparation(Term):
