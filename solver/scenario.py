@@ -12,8 +12,9 @@ import numpy as np
 
 from solver.errors import ModelError, ScenarioError
 from solver.files import parse_json, read_text
-from solver.params import number, string, vector
+from solver.params import integer, number, string, vector
 from solver.person import JOINTS, PARTS, RADII, Motion
+from solver.recording import Recording, load_track
 from solver.robot import RobotModel
 from solver.robots import ASSETS, load_robot
 from solver.terms import TERM_CLASSES
@@ -47,6 +48,12 @@ MAX_RADIUS = 1.0  # [m] bound on a body part's radius
 MAX_PART_LENGTH = 1.0  # [m] bound on a body part's length: a person's longest, the torso, is well under it
 MAX_OBSTACLE_RADIUS = 10.0  # [m] bound on a sphere's or capsule's radius
 MAX_BOX_SIZE = 20.0  # [m] bound on a box's edge
+MAX_PLAYBACK_RATE = 10.0  # bound on a recording's playback speed
+MAX_SENSOR_RATE = 1000.0  # [Hz] bound on a sensor's update rate
+MAX_SENSOR_NOISE = 1.0  # [m] bound on a sensor's noise, far beyond any tracker's
+MAX_SENSOR_LATENCY = 2.0  # [s] bound on a sensor's latency
+# The keys of ``human`` that describe the person rather than the gaze term's parameters.
+PERSON_KEYS = ("eye", "gaze", "body", "radii", "motion", "recording", "sensor")
 
 
 @dataclass
@@ -77,7 +84,7 @@ class Scenario:
         """Parameter values by term section, ready for :class:`solver.controller.Controller`."""
         values = {cls.section: dict(self.data[cls.section]) for cls in TERM_CLASSES if cls.section}
         values[""] = {"q_weight": self.data["q_weight"]}
-        for key in ("eye", "gaze", "body", "radii", "motion"):
+        for key in PERSON_KEYS:
             values["human"].pop(key, None)
         return values
 
@@ -277,17 +284,112 @@ def validate_motion(value: Any, field: str = "human.motion") -> list[dict]:
     return entries
 
 
+def validate_sensor(value: Any, field: str = "human.sensor") -> dict:
+    """What the controller gets of the true person (docs/scenarios.md), every default filled in:
+    ``rate`` [Hz] in (0, ``MAX_SENSOR_RATE``] (30), ``noise`` [m] in [0, ``MAX_SENSOR_NOISE``] (0),
+    ``latency`` [s] in [0, ``MAX_SENSOR_LATENCY``] (0), ``dropout`` in [0, 1) (0) and ``seed``, an
+    integer in [0, 2³² − 1] (0).
+
+    Raises:
+        ScenarioError: an unknown key or a value out of range, named (``human.sensor.dropout``).
+    """
+    checked_object(value, field, set(), {"rate", "noise", "latency", "dropout", "seed"})
+    dropout = number(value.get("dropout", 0.0), f"{field}.dropout", 0.0, 1.0)
+    if dropout >= 1.0:
+        raise ScenarioError(f"{field}.dropout", f"expected a probability below 1 (every update lost), got {dropout!r}")
+    return {
+        "rate": number(value.get("rate", 30.0), f"{field}.rate", high=MAX_SENSOR_RATE, above=0.0),
+        "noise": number(value.get("noise", 0.0), f"{field}.noise", 0.0, MAX_SENSOR_NOISE),
+        "latency": number(value.get("latency", 0.0), f"{field}.latency", 0.0, MAX_SENSOR_LATENCY),
+        "dropout": dropout,
+        "seed": integer(value.get("seed", 0), f"{field}.seed", 0, 2**32 - 1),
+    }
+
+
+def validate_recording(
+    value: Any,
+    field: str = "human.recording",
+    body: dict[str, list[float]] | None = None,
+    eye: list[float] | None = None,
+) -> dict:
+    """A recorded person (docs/scenarios.md), every default filled in, its file read: ``file`` a
+    built-in clip (:data:`solver.recording.CLIPS`) or a CSV path whose columns follow ``body``'s
+    joint names; ``start`` [s] in [0, ``MAX_DURATION``] (0); ``offset`` [m], where the recording's
+    root (the pelvis) is at its first frame (``body``'s pelvis, else the origin); ``yaw`` [deg] in
+    [−360, 360] (0); ``rate`` in (0, ``MAX_PLAYBACK_RATE``] (1); ``loop`` (false).
+
+    Args:
+        body: the validated ``human.body``, when the scenario has one.
+        eye: the validated ``human.eye`` at the first frame, when known: the recorded head may
+            not carry it beyond ±``WORKSPACE`` either.
+
+    Raises:
+        ScenarioError: an unknown key or a bad value, named (``human.recording.rate``); a file
+            that cannot be read, a CSV without ``body`` or not matching it, or a recording that
+            takes a joint beyond ±``WORKSPACE`` or stretches a part beyond ``MAX_PART_LENGTH``
+            (``human.recording.file``).
+    """
+    checked_object(value, field, {"file"}, {"start", "offset", "yaw", "rate", "loop"})
+    spec: dict[str, Any] = {
+        "file": string(value["file"], f"{field}.file", 4096),
+        "start": number(value.get("start", 0.0), f"{field}.start", 0.0, MAX_DURATION),
+        "offset": position(value["offset"], f"{field}.offset") if "offset" in value else None,
+        "yaw": number(value.get("yaw", 0.0), f"{field}.yaw", -360.0, 360.0),
+        "rate": number(value.get("rate", 1.0), f"{field}.rate", high=MAX_PLAYBACK_RATE, above=0.0),
+        "loop": value.get("loop", False),
+    }
+    if not isinstance(spec["loop"], bool):
+        raise ScenarioError(f"{field}.loop", f"expected true or false, got {spec['loop']!r}")
+    names = tuple(body) if body else None
+    track = load_track(spec["file"], names, f"{field}.file")
+    if spec["offset"] is None:  # where the body has the root, so that the first frame is the body's
+        spec["offset"] = list((body or {}).get(track.names[track.root], (0.0, 0.0, 0.0)))
+    _check_recorded_body(Recording.from_spec(spec, names, field), f"{field}.file", eye)
+    return spec
+
+
+def _check_recorded_body(recording: Recording, field: str, eye: list[float] | None) -> None:
+    """Every frame of ``recording`` within ±``WORKSPACE``, the eyes too, and its parts at most
+    ``MAX_PART_LENGTH`` long (between frames the joints move on straight lines, so the frames
+    bound the rest)."""
+    track = recording.track
+    times, positions = track.times, recording.positions
+    if eye is not None:
+        eyes = np.asarray(eye) + positions[:, track.head] - positions[0, track.head]
+        if np.abs(eyes).max() > WORKSPACE:
+            raise ScenarioError(field, f"takes the eyes beyond ±{WORKSPACE:g} m")
+    frame, joint = np.unravel_index(np.abs(positions).max(axis=2).argmax(), positions.shape[:2])
+    if np.abs(positions[frame, joint]).max() > WORKSPACE:
+        raise ScenarioError(
+            field, f"takes {track.names[joint]} beyond ±{WORKSPACE:g} m (at t = {times[frame]:g} s of the recording)"
+        )
+    index = {name: i for i, name in enumerate(track.names)}
+    for _, _, first, second in PARTS:
+        if first != second and first in index and second in index:
+            lengths = np.linalg.norm(positions[:, index[second]] - positions[:, index[first]], axis=1)
+            frame = int(lengths.argmax())
+            if lengths[frame] > MAX_PART_LENGTH:
+                raise ScenarioError(
+                    field,
+                    f"{second} is {lengths[frame]:.3g} m from {first} at t = {times[frame]:g} s of the recording;"
+                    f" a body part is at most {MAX_PART_LENGTH:g} m long",
+                )
+
+
 def validate_human(value: Any, field: str = "human") -> dict:
     """A scenario's ``human`` section (docs/scenarios.md), every default filled in.
 
-    ``eye`` and ``gaze`` come together or not at all (no person); ``body``, ``radii`` and
-    ``motion`` need them. The motion may not carry the eyes or a joint beyond ±``WORKSPACE``.
+    ``eye`` and ``gaze`` come together or not at all (no person); ``body``, ``radii``,
+    ``motion``, ``recording`` and ``sensor`` need them. A recording replaces ``motion``; a
+    recording file (CSV) needs ``body``, listed in the order of :data:`solver.person.JOINTS`
+    (its columns follow it). The motion or the recording may not carry the eyes or a joint
+    beyond ±``WORKSPACE``.
 
     Raises:
         ScenarioError: naming the offending key (``human.body.neck``, ``human.motion[0].to``, …).
     """
     (gaze_term,) = (cls for cls in TERM_CLASSES if cls.section == "human")
-    person = {"eye", "gaze", "body", "radii", "motion"}
+    person = set(PERSON_KEYS)
     section = dict(checked_object(value, field, set(), {*person, *(p.name for p in gaze_term.parameters)}))
     given = {key: section.pop(key) for key in person if key in section}
     values = gaze_term().validated(section)
@@ -295,11 +397,13 @@ def validate_human(value: Any, field: str = "human") -> dict:
     if (eye is None) != (gaze is None):
         raise ScenarioError(f"{field}.eye" if eye is None else f"{field}.gaze", "is required with the other")
     if eye is None:
-        for key in ("body", "radii", "motion"):
+        for key in (key for key in PERSON_KEYS if key not in ("eye", "gaze")):
             if key in given:
                 raise ScenarioError(f"{field}.{key}", f"needs {field}.eye and {field}.gaze (a person)")
         return values
     values["eye"], values["gaze"] = validate_gaze_pose(eye, gaze, field)
+    if "recording" in given and "motion" in given:
+        raise ScenarioError(f"{field}.recording", f"replaces motion: give {field}.recording or {field}.motion")
     if "body" in given:
         values["body"] = validate_body(given["body"], f"{field}.body")
     if "radii" in given:
@@ -310,6 +414,18 @@ def validate_human(value: Any, field: str = "human") -> dict:
         for i, entry in enumerate(values["motion"]):  # the offset is piecewise linear: its extremes are at the ends
             if np.abs(points + motion.offset(entry["to"])).max() > WORKSPACE:
                 raise ScenarioError(f"{field}.motion[{i}].to", f"takes the person beyond ±{WORKSPACE:g} m")
+    if "recording" in given:
+        values["recording"] = validate_recording(
+            given["recording"], f"{field}.recording", values.get("body"), values["eye"]
+        )
+        # The validated body lists its joints in JOINTS' order: a file's columns follow that order.
+        if not values["recording"]["file"].startswith("mocap:") and list(given["body"]) != list(values["body"]):
+            raise ScenarioError(
+                f"{field}.body",
+                f"a recording file's columns follow {field}.body: list its joints in the order {', '.join(JOINTS)}",
+            )
+    if "sensor" in given:
+        values["sensor"] = validate_sensor(given["sensor"], f"{field}.sensor")
     return values
 
 
