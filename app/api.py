@@ -13,6 +13,7 @@ import asyncio
 import concurrent.futures
 import hmac
 import html
+import json
 import logging
 import multiprocessing
 import os
@@ -339,8 +340,15 @@ def create_api(
         window: Annotated[float, Query(ge=1.0, le=60.0, description="the jitter statistics' window [s]")] = 10.0,
     ) -> dict[str, Any]:
         """Which loop runs (``compiled`` or ``python``), its rate and period jitter, missed periods,
-        and ``fallback_periods``: periods since start whose status was a fallback."""
-        stats = {**loop.stats(window), "fallback_periods": session.fallback_periods}
+        ``fallback_periods`` (periods since start whose status was a fallback), ``protective_stops``
+        (periods whose status was ``protective_stop``) and ``tracker_rejected`` (joint measurements
+        the person's estimate refused)."""
+        stats = {
+            **loop.stats(window),
+            "fallback_periods": session.fallback_periods,
+            "protective_stops": session.protective_stops,
+            "tracker_rejected": session.tracker_rejected,
+        }
         return {"status": "ok" if loop.alive else "stopped", **stats}
 
     @api.get("/api/state", responses=READ_RESPONSES)
@@ -375,11 +383,12 @@ def create_api(
 
     @api.get("/api/human", responses=READ_RESPONSES)
     def get_human() -> dict:
-        return session.human_pose()
+        """The person as last given and, while a tracker's bodies feed it, ``estimate``."""
+        return session.human_data()
 
     @api.put("/api/human", responses=WRITE_RESPONSES)
     def put_human(body: HumanBody) -> dict:
-        return session.set_human(body.eye, body.gaze, body.timeout, body.body, body.radii)
+        return session.set_human(body.eye, body.gaze, body.timeout, body.body, body.radii, body.t)
 
     @api.post("/api/control", responses=WRITE_RESPONSES)
     def control(body: ControlBody) -> dict[str, Any]:
@@ -480,6 +489,46 @@ def create_api(
             return
         finally:
             feed.leave()
+
+    def tracker_update(text: str | bytes) -> dict | None:
+        """One tracker message into the session; None, or the error answer naming the field."""
+        if len(text) > limits.max_body_bytes:
+            return {"detail": [{"loc": [], "msg": f"a message is at most {limits.max_body_bytes} bytes"}]}
+        try:
+            body = HumanBody.model_validate_json(text)
+        except ValidationError as error:
+            details = [{"loc": list(e["loc"]), "msg": e["msg"]} for e in error.errors(include_input=False)]
+            return {"detail": details}
+        try:
+            session.set_human(body.eye, body.gaze, body.timeout, body.body, body.radii, body.t)
+        except ScenarioError as error:
+            return {"detail": [{"loc": error.field.split(".") if error.field else [], "msg": str(error)}]}
+        return None
+
+    @api.websocket("/api/tracker")
+    async def tracker(websocket: WebSocket):
+        """A tracker's stream: each message a ``PUT /api/human`` body with an optional ``t``;
+        answered only on error. Without the token or from a foreign page: refused at the handshake."""
+        allowed = check.allows(websocket.headers, websocket.query_params) and origins.allows(
+            websocket.headers.get("origin"), websocket.headers.get("host")
+        )
+        if not allowed:
+            await websocket.close(code=1008)  # before accept: the handshake gets 403
+            return
+        await websocket.accept()
+        try:
+            while True:
+                message = await websocket.receive()
+                if message["type"] == "websocket.disconnect":
+                    return
+                text = message.get("text")
+                if text is None:
+                    text = message.get("bytes") or b""
+                answer = await run_in_threadpool(tracker_update, text)
+                if answer is not None:
+                    await websocket.send_text(json.dumps(finite(answer)))
+        except Exception:  # the tracker went away (or its connection broke)
+            return
 
     @api.get("/", include_in_schema=False)
     def landing() -> HTMLResponse:

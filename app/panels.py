@@ -4,7 +4,9 @@ Each term gets a folder; each :class:`solver.params.Parameter` becomes a checkbo
 dropdown or a slider (log-scaled where the parameter says so). A control changes the
 session only through :meth:`app.session.Session.patch_params`, so the panels, the API and
 scenario validation share one set of rules. The *Person* folder holds the person's body
-switch, the walk, and speed and separation monitoring's section (``ssm``).
+switch, the walk, the built-in clips (played from where the person stands, fed through the
+person's estimate as a tracker's data would be: :meth:`app.session.Session.play_clip`), and
+speed and separation monitoring's section (``ssm``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from app.session import LOOP_MODES, Session
 from solver import scenario
 from solver.errors import CobotError
 from solver.params import Parameter
+from solver.recording import CLIPS
 from solver.terms import TERM_CLASSES, SpeedSeparation
 
 LOG_STEP = 0.1  # slider step in decades
@@ -118,6 +121,15 @@ class Panels:
             self.body.on_update(lambda _: self.act(lambda: session.set_body(self.body.value)))
             walk = self.gui.add_button("Walk toward the robot", hint="walks up to the hand, stops, walks back")
             walk.on_click(lambda _: self.act(session.walk_toward_robot))
+            self.clip = self.gui.add_dropdown(
+                "Recording", tuple(CLIPS), initial_value="mocap:walk", hint="a built-in motion-capture clip"
+            )
+            play = self.gui.add_button_group("Clip", ("Play", "Stop"))
+            play.on_click(
+                lambda event: self.act(
+                    (lambda: session.play_clip(self.clip.value)) if event.target.value == "Play" else session.stop_clip
+                )
+            )
             self.gui.add_markdown(f"<small>**ssm**: {SpeedSeparation.doc}</small>")
             for parameter in SpeedSeparation.parameters:
                 label = "speed and separation monitoring" if parameter.name == "enabled" else None

@@ -56,6 +56,9 @@ _X_AXIS = np.array([1.0, 0.0, 0.0])
 _Z_AXIS = np.array([0.0, 0.0, 1.0])
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 _NO_SEGMENT = np.zeros((1, 2, 3))
+_ESTIMATE_COLOR = (150, 150, 150)  # the estimate the controller sees, drawn faint beside the data
+_ARROW_COLOR = (255, 140, 0)
+_ARROW_SECONDS = 0.5  # [s] the velocity arrow is the way the estimate moves in this time
 
 
 def capsule_endpoints(center: np.ndarray, wxyz: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -141,6 +144,9 @@ class Scene:
         self._gaze_segment = self._add_lines("/segments/gaze", _GAZE_SEGMENT_COLOR)
         self._pairs = self._add_lines("/segments/pairs", np.zeros((1, 2, 3), np.uint8))
         self._person_pair = self._add_lines("/segments/person", np.zeros((1, 2, 3), np.uint8))
+        self._estimate = self._add_lines("/person_estimate/body", _ESTIMATE_COLOR)
+        self._arrow = self._add_lines("/person_estimate/velocity", _ARROW_COLOR)
+        self._estimate_drawn: tuple = ()
         self._separation_label = server.scene.add_label(
             "/segments/separation", "", visible=False, anchor="bottom-center", font_screen_scale=0.8
         )
@@ -300,6 +306,36 @@ class Scene:
                 _move(self._head, eye, _facing(u), _X_AXIS)
             self._person.visible = self._head.visible = True
         self._person_drawn = drawn
+
+    def set_estimate(self, parts: Capsules | None, arrow: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """Shows the person's estimate (what the controller sees) faint: every part as the line
+        between its ends, and its velocity as an arrow from ``arrow``'s point [m] along its
+        velocity [m/s] (the way it moves in :data:`_ARROW_SECONDS`); None hides them."""
+        drawn = () if parts is None else (np.round(parts.ends, 4).tobytes(),)
+        drawn += () if arrow is None else (np.round(np.concatenate(arrow), 4).tobytes(),)
+        if drawn == self._estimate_drawn:
+            return
+        self._estimate_drawn = drawn
+        with self._server.atomic():
+            if parts is None:
+                self._estimate.visible = False
+            else:
+                ends = np.asarray(parts.ends, float)
+                ends = ends[np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1) > 1e-6]  # the head: a point
+                if len(ends):
+                    self._estimate.points = ends
+                self._estimate.visible = bool(len(ends))
+            if arrow is None or np.linalg.norm(arrow[1]) * _ARROW_SECONDS < 0.01:
+                self._arrow.visible = False
+            else:
+                start, velocity = np.asarray(arrow[0], float), np.asarray(arrow[1], float)
+                tip = start + _ARROW_SECONDS * velocity
+                back = -0.25 * (tip - start)  # two barbs, a quarter of the shaft, about the vertical
+                side = np.cross(back, _Z_AXIS)
+                side = side if np.linalg.norm(side) > 1e-9 else np.cross(back, _X_AXIS)
+                side *= 0.5 * np.linalg.norm(back) / np.linalg.norm(side)
+                self._arrow.points = np.array([[start, tip], [tip, tip + back + side], [tip, tip + back - side]])
+                self._arrow.visible = True
 
     def set_view_cone(self, half_angle: float | None) -> None:
         """Shows the person's view cone around the gaze ray, of ``half_angle`` [degrees], or hides it (None)."""

@@ -132,6 +132,11 @@ class HumanBody(Strict):
         description="[s] how long this data holds: older, the gaze term is off and the whole last known body "
         "is an obstacle until fresh data comes; absent: it never goes stale",
     )
+    t: Annotated[float, Field(allow_inf_nan=False)] | None = Field(
+        None,
+        description="[s] when the data describes the person, on the tracker's clock (Unix time: its latency is "
+        "compensated; another clock: its offset is learnt); absent: when it is received",
+    )
 
 
 class ControlBody(Strict):

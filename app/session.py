@@ -7,6 +7,7 @@ all act on the same object. No UI imports.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -19,9 +20,11 @@ from app import person
 from solver import compiled
 from solver.controller import FALLBACK_STATUSES, Command, Controller
 from solver.errors import ScenarioError, UnknownIdError
+from solver.estimate import Estimate, PersonEstimate
 from solver.geometry import Obstacle, closest_gaze_point, view_angle
 from solver.kinematics import KinematicState
 from solver.person import Body, Capsules, Motion
+from solver.recording import Recording, load_clip
 from solver.scenario import (
     Scenario,
     validate_body,
@@ -37,7 +40,11 @@ from solver.trajectory import Segment, Trajectory, trajectory_from_spec
 HISTORY_SECONDS = 60.0
 TRAIL_LENGTH = 300  # EE positions kept for the trail (3 s at 100 Hz)
 GOAL_SPEED = 0.15  # [m/s] average speed of a segment replanned to a dragged goal
-VELOCITY_HOLD = 0.15  # [s] a moved obstacle's or person's estimated velocity lapses after this
+VELOCITY_HOLD = 0.15  # [s] a moved obstacle's estimated velocity lapses after this
+TRACKER_NOISE = 0.01  # [m] the tracker's noise the person's estimate assumes, per coordinate
+PREDICT_HOLD = 0.5  # [s] the estimate is predicted at most this far past its newest data, then held there
+CLOCK_SKEW = 10.0  # [s] a tracker's `t` this close to the app's Unix time is taken as Unix time
+REPLAY_RATE = 30.0  # [Hz] a built-in clip played in the Person folder feeds the estimate this often
 MAX_ESTIMATED_SPEED = 2.0  # [m/s] bound on an estimated velocity
 DEFAULT_HUMAN = {"eye": [1.2, -0.9, 0.6], "gaze": [-1.0, 0.6, -0.6]}
 PERSON_IDS = "person."  # the person's parts as obstacles: person.head, person.torso, …; reserved
@@ -56,6 +63,8 @@ METRICS = (
 )
 SERIES = ("t", *METRICS, "solve_time_us")
 FALLBACK_CODES = [k for k, name in enumerate(compiled.STATUSES) if name in FALLBACK_STATUSES]  # the core's
+PROTECTIVE_STOP = "protective_stop"  # the person stops the robot (speed and separation monitoring)
+PROTECTIVE_CODES = [k for k, name in enumerate(compiled.STATUSES) if name == PROTECTIVE_STOP]
 
 
 def quaternion_wxyz(rotation: np.ndarray) -> list[float]:
@@ -138,6 +147,13 @@ class Snapshot:
     status: str
     version: int
     human_stale: bool = False  # the person's data timed out: the whole body is a keep-out volume
+    # the estimate the controller sees, when it is more than ESTIMATE_SHOWN from the data: its
+    # parts and a velocity arrow (from the pelvis, else the head [m], and the velocity [m/s])
+    estimate: Capsules | None = None
+    estimate_arrow: tuple[np.ndarray, np.ndarray] | None = None
+
+
+ESTIMATE_SHOWN = 0.01  # [m] the viewer draws the estimate when a joint of it is this far from the data
 
 
 class Session:
@@ -164,6 +180,9 @@ class Session:
         self.version = 0  # bumped by every edit, so the viewer knows when to redraw
         self.faults = 0
         self.fallback_periods = 0  # periods since start whose status was a fallback (GET /api/health)
+        self.protective_stops = 0  # periods since start whose status was protective_stop (GET /api/health)
+        self.tracker_rejected = 0  # joint measurements the estimate refused since start (GET /api/health)
+        self.estimate = PersonEstimate(TRACKER_NOISE)
         self.load(scenario)
 
     # -- loading and control -------------------------------------------------------------
@@ -203,8 +222,8 @@ class Session:
             self.human_updated = time.monotonic()
             self.human_timeout: float | None = None
             self.human_stale = False
-            self.human_moved: float | None = None  # when a set last moved the person, for its velocity
-            self.human_velocity: np.ndarray | None = None
+            self.replay: dict | None = None  # a built-in clip playing (play_clip)
+            self._restart_estimate()
             # a scenario's motion plays on the session's clock from each leg's start, looping with the trajectory
             self.motion = Motion(tuple(human["motion"])) if "motion" in human else None
             self.motion_loops = True
@@ -304,6 +323,7 @@ class Session:
         command = self.controller.step(self.q, period)
         self.last = command
         self.fallback_periods += command.status in FALLBACK_STATUSES
+        self.protective_stops += command.status == PROTECTIVE_STOP
         self.q = self.q + self.dt * command.qd
         self.leg_time = min(self.leg_time + pace * self.dt, trajectory.duration)
         self.sim_time += self.dt
@@ -327,8 +347,9 @@ class Session:
         lapsed, the motion advanced, a stale person among the obstacles (and no person then)."""
         obstacles = [self._current_obstacle(i, now) for i in self.obstacles]
         self._advance_motion()
+        self._advance_replay(now)
         stale = self._refresh_human(now)
-        human = self._human(self._human_velocity(now))
+        human = self._controlled_human(now)
         if stale:
             obstacles += self._stale_obstacles()
         return obstacles, None if stale else human
@@ -415,8 +436,8 @@ class Session:
             compiled.packed(obstacles),
             np.zeros((0, compiled.PART_VALUES)) if human is None else compiled.parts_of(human),
             human is not None,
-            np.array(pose["eye"], float),
-            np.array(pose["gaze"], float),
+            np.array(pose["eye"], float) if human is None else human.eye,
+            np.array(pose["gaze"], float) if human is None else human.gaze,
             compiled.measured(human),
             0.0 if human is None else human.uncertainty,
         )
@@ -475,6 +496,7 @@ class Session:
                 [values[row.t], *values[row.metrics], values[row.time_scale], values[row.solve_time_us]]
             )
         self.fallback_periods += int(np.isin(rows[:, row.status], FALLBACK_CODES).sum())
+        self.protective_stops += int(np.isin(rows[:, row.status], PROTECTIVE_CODES).sum())
         if len(rows):
             self.trail.extend(rows[-TRAIL_LENGTH:, row.p_ee])
             del self.trail[:-TRAIL_LENGTH]
@@ -664,11 +686,32 @@ class Session:
                 pose["timeout"] = self.human_timeout
             return pose
 
-    def set_human(self, eye, gaze, timeout: float | None = None, body=None, radii=None) -> dict:
-        """Puts the person's eyes [m], gaze direction (non-zero) and body; a motion playing stops.
+    def human_data(self) -> dict:
+        """``GET /api/human``: :meth:`human_pose` (the data as last given) and, while tracker data
+        feeds it, ``estimate``: what the controller sees (:meth:`solver.estimate.Estimate.as_dict`,
+        ``uncertainty`` [m]), with ``rejected`` (reason → joint measurements refused since the
+        estimate restarted) and ``refused`` (joint → reason, of the last update that refused any)."""
+        with self.lock:
+            pose = self.human_pose()
+            estimate = self._estimate_now(time.monotonic())
+            if estimate is not None:
+                pose["estimate"] = {
+                    **estimate.as_dict(),
+                    "uncertainty": estimate.uncertainty,
+                    "rejected": dict(self.estimate.rejected),
+                    "refused": dict(self.refused),
+                }
+            return pose
 
-        Successive sets less than :data:`VELOCITY_HOLD` apart give the person's velocity (that
-        of the joints both bodies have, else of the eyes), which the controller gets until it lapses.
+    def set_human(
+        self, eye, gaze, timeout: float | None = None, body=None, radii=None, t=None, tracked: bool = True
+    ) -> dict:
+        """Puts the person's eyes [m], gaze direction (non-zero) and body; a motion or clip playing stops.
+
+        A body from a tracker (``tracked``) feeds the person's estimate (:class:`solver.estimate.PersonEstimate`),
+        which is what the controller sees: positions and velocities filtered, outliers refused. A
+        person placed (not ``tracked``: the 3D page's drag) or given without a body restarts the
+        estimate: the controller sees the pose as given, still.
 
         Args:
             eye, gaze: G1 [m] and G2 − G1.
@@ -678,6 +721,9 @@ class Session:
             body: joint name → position [m] (:func:`solver.scenario.validate_body`), or None:
                 the person is the head sphere at the eyes.
             radii: radius overrides [m] of the body's parts (:func:`solver.scenario.validate_radii`).
+            t: when the data describes the person, on the tracker's clock [s] (:meth:`_data_time`);
+                None: when it is received.
+            tracked: tracker data (True) or a person placed (False).
 
         Raises:
             ScenarioError: naming the field (``human.body.wrist_left[2]``); nothing changed.
@@ -691,18 +737,149 @@ class Session:
         number = isinstance(timeout, (int, float)) and not isinstance(timeout, bool)
         if timeout is not None and not (number and 0 < timeout < float("inf")):
             raise ScenarioError("human.timeout", f"expected a positive number of seconds, got {timeout!r}")
+        stamped = isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
+        if t is not None and not stamped:
+            raise ScenarioError("human.t", f"expected a finite time [s] on the tracker's clock, got {t!r}")
         with self.lock:
             now = time.monotonic()
-            shift = _centre_shift(self._pose_now(), pose)
-            self.human_velocity = estimated_velocity(shift, self.human_moved, now, self.dt)
-            self.human_moved = now
-            self.human, self.motion, self.person_offset = pose, None, np.zeros(3)
+            if tracked and "body" in pose:
+                reasons = self.estimate.update(self._data_time(t, now), pose["body"])
+                self.tracked = True
+                if reasons:
+                    self.refused = reasons
+                    self.tracker_rejected += sum(reason != "reacquired" for reason in reasons.values())
+            else:
+                self._restart_estimate()
+            self.human, self.motion, self.person_offset, self.replay = pose, None, np.zeros(3), None
             self.human_updated = now
             self.human_timeout = None if timeout is None else float(timeout)
             self.human_stale = False  # fresh data: the next period has the gaze term back
             self.version += 1
             self._edited()
             return self.human_pose()
+
+    def _restart_estimate(self) -> None:
+        """Forgets the tracker's data: the controller sees the person as set, until new data comes."""
+        self.estimate.reset()
+        self.tracked = False  # the estimate has data since it restarted
+        self.refused: dict[str, str] = {}
+        self.clock_offset: float | None = None  # monotonic − the tracker's clock [s], as learnt
+
+    def _data_time(self, t: float | None, now: float) -> float:
+        """The tracker's time ``t`` [s] on the session's monotonic clock (``now`` without one).
+
+        A ``t`` within :data:`CLOCK_SKEW` of the app's Unix time is Unix time (a tracker on this
+        host or an NTP-synchronised one): its latency is known and the estimate predicts over it.
+        Another clock's offset is learnt as the smallest ``now − t`` seen (the fastest delivery):
+        a steady latency then reads as none, only its variations show. Data from the future is
+        taken as of ``now``; a clock that jumps back by more than :data:`CLOCK_SKEW` is learnt anew.
+        """
+        if t is None:
+            return now
+        unix = now - time.time()
+        if abs(t + unix - now) < CLOCK_SKEW:
+            return min(t + unix, now)
+        gap = now - t
+        if self.clock_offset is None or gap < self.clock_offset or gap > self.clock_offset + CLOCK_SKEW:
+            self.clock_offset = gap
+        return min(t + self.clock_offset, now)
+
+    def _estimate_now(self, now: float) -> Estimate | None:
+        """The estimate at ``now`` [s, monotonic], predicted at most :data:`PREDICT_HOLD` past its
+        newest data (then held); None without tracker data since it restarted, or while a motion plays."""
+        if not self.tracked or self.motion is not None:
+            return None
+        estimate = self.estimate.predict(now)
+        if estimate is not None and estimate.age > PREDICT_HOLD:
+            estimate = self.estimate.predict(now - (estimate.age - PREDICT_HOLD))
+        return estimate
+
+    def _controlled_human(self, now: float) -> Human:
+        """The person the controller sees at ``now``: the estimate while tracker data feeds it
+        (its joints, their velocities and its uncertainty; the eyes carried with its head), else
+        the person as set, moving with the motion playing."""
+        estimate = self._estimate_now(now)
+        if estimate is None:
+            return self._human(self._human_velocity(now))
+        pose = self._pose_now()
+        head = pose.get("body", {}).get("head")
+        return estimate.human(np.array(pose["eye"]), np.array(pose["gaze"]), pose.get("radii"), head)
+
+    # -- a built-in clip played in the Person folder ------------------------------------------
+
+    def play_clip(self, name: str) -> None:
+        """Plays the built-in recording ``name`` (:data:`solver.recording.CLIPS`) once from where
+        the person stands, facing where they face: at :data:`REPLAY_RATE` its frames feed the
+        estimate as a tracker's would (no noise, no latency); at its end the person stands at
+        its last frame, placed.
+
+        Raises:
+            ScenarioError: (``human.recording.file``) an unknown clip, or one that would take the
+                person out of the workspace from here; nothing changed.
+        """
+        track = load_clip(name)
+        with self.lock:
+            pose = self._pose_now()
+            body = pose.get("body") or person.standing_body(pose)
+            ahead = person.facing(pose)
+            recording = Recording(track, offset=person.root({**pose, "body": body}), yaw=math.atan2(ahead[1], ahead[0]))
+            for end in (0.0, recording.duration):
+                try:
+                    validate_body({k: v.tolist() for k, v in recording.joints(end).items()})
+                except ScenarioError as error:
+                    raise ScenarioError("human.recording.file", f"{name} would take the person {error}") from None
+            # the eyes keep their place on the head: where the clip's head starts, as on the person's
+            first = recording.joints(0.0)
+            eye0 = first["head"] + np.subtract(pose["eye"], body["head"]) if "head" in body else np.array(pose["eye"])
+            self.motion, self.person_offset = None, np.zeros(3)
+            self._restart_estimate()
+            self.replay = {
+                "recording": recording,
+                "start": time.monotonic(),
+                "eye": eye0,
+                "gaze": np.array(pose["gaze"], float),
+                "radii": pose.get("radii"),
+                "fed": -np.inf,
+                "name": name,
+            }
+            self.human_timeout, self.human_stale = None, False
+            self._advance_replay(time.monotonic())
+            self._edited()
+
+    def stop_clip(self) -> None:
+        """Ends the clip playing: the person stands where it has them, placed."""
+        with self.lock:
+            if self.replay is not None:
+                self._advance_replay(time.monotonic(), end=True)
+                self._edited()
+
+    def _advance_replay(self, now: float, end: bool = False) -> None:
+        """Feeds the clip's frame at ``now`` to the estimate, at most at :data:`REPLAY_RATE`; after
+        its end (or with ``end``) the person is placed at the last frame and the clip is over."""
+        replay = self.replay
+        if replay is None or (now - replay["fed"] < 1.0 / REPLAY_RATE and not end):
+            return
+        recording, elapsed = replay["recording"], now - replay["start"]
+        over = end or elapsed >= recording.duration
+        elapsed = min(elapsed, recording.duration)
+        eye, gaze = recording.gaze_pose(elapsed, replay["eye"], replay["gaze"])
+        body = {name: p.tolist() for name, p in recording.joints(elapsed).items()}
+        self.human = {"eye": eye.tolist(), "gaze": gaze.tolist(), "body": body}
+        if replay["radii"]:
+            self.human["radii"] = replay["radii"]
+        self.human_updated, replay["fed"] = now, now
+        if over:
+            self.replay = None
+            self._restart_estimate()
+        else:
+            self.estimate.update(now, body)
+            self.tracked = True
+        self.version += 1
+
+    def playing_clip(self) -> str | None:
+        """The built-in clip playing, or None."""
+        with self.lock:
+            return None if self.replay is None else self.replay["name"]
 
     def set_body(self, on: bool) -> None:
         """Gives the person a standing body around its eyes (:func:`app.person.standing_body`), or
@@ -714,6 +891,7 @@ class Session:
                 self.human["body"] = person.standing_body(self.human)
             else:
                 del self.human["body"]
+            self._restart_estimate()  # a person placed, not tracked
             self.version += 1
             self._edited()
 
@@ -729,12 +907,15 @@ class Session:
             self.human, self.person_offset = pose, np.zeros(3)
             self.motion, self.motion_loops, self.motion_start = motion, False, self.sim_time
             self.human_updated, self.human_timeout, self.human_stale = time.monotonic(), None, False
+            self.replay = None
+            self._restart_estimate()
             self.version += 1
             self._edited()
 
     def human_status(self) -> dict[str, Any]:
         """``stale``, ``age_s`` (since the last update [s]), ``timeout`` [s] or None, ``velocity``
-        [m/s] or None (not measured), ``walking`` (a motion plays), and while stale ``obstacles``."""
+        [m/s] or None (not measured: the estimate's while tracker data feeds it), ``walking`` (a
+        motion plays), ``clip`` (the built-in clip playing, or None), and while stale ``obstacles``."""
         with self.lock:
             now = time.monotonic()
             velocity = self._human_velocity(now)
@@ -744,6 +925,7 @@ class Session:
                 "timeout": self.human_timeout,
                 "velocity": None if velocity is None else velocity.tolist(),
                 "walking": self.motion is not None,
+                "clip": None if self.replay is None else self.replay["name"],
             }
             if status["stale"]:
                 status["obstacles"] = [
@@ -768,12 +950,12 @@ class Session:
         return _shifted(self.human, self.person_offset)
 
     def _human_velocity(self, now: float) -> np.ndarray | None:
-        """The motion's velocity while one plays; else the estimate while it holds; else None."""
+        """The motion's velocity while one plays; else the estimate's (the mean of its joints')
+        while tracker data feeds it; else None (not measured)."""
         if self.motion is not None:
             return self.motion.velocity(self.sim_time - self.motion_start)
-        if self.human_moved is None or now - self.human_moved >= VELOCITY_HOLD:
-            return None
-        return self.human_velocity
+        estimate = self._estimate_now(now)
+        return None if estimate is None else estimate.velocity
 
     def _body(self, pose: dict) -> Body | None:
         if "body" not in pose and "radii" not in pose:
@@ -880,7 +1062,29 @@ class Session:
                 status=self.last.status if self.last else "ok",
                 version=self.version,
                 human_stale=self.human_stale,
+                **self._estimate_drawn(),
             )
+
+    def _estimate_drawn(self) -> dict[str, Any]:
+        """The snapshot's ``estimate`` and ``estimate_arrow``: set while the estimate the controller
+        sees is more than :data:`ESTIMATE_SHOWN` from the data at some joint (and the person is fresh)."""
+        estimate = None if self.human_stale else self._estimate_now(time.monotonic())
+        if estimate is None:
+            return {}
+        data = self.human.get("body", {})
+        apart = max(
+            (float(np.linalg.norm(p - np.asarray(data[n]))) for n, p in estimate.positions.items() if n in data),
+            default=0.0,
+        )
+        if apart <= ESTIMATE_SHOWN:
+            return {}
+        pose = self._pose_now()
+        human = estimate.human(np.array(pose["eye"]), np.array(pose["gaze"]), pose.get("radii"), data.get("head"))
+        origin = next((n for n in ("pelvis", "head") if n in estimate.positions), next(iter(estimate.positions)))
+        return {
+            "estimate": human.figure().capsules(),
+            "estimate_arrow": (estimate.positions[origin].copy(), estimate.velocities[origin].copy()),
+        }
 
     def recent(self, seconds: float) -> dict[str, list]:
         with self.lock:

@@ -147,13 +147,17 @@ class Viewer:
         """The whole person dragged (the GUI's person never goes stale: no timeout)."""
         pose = person.moved(self.session.human_pose(), position, wxyz)
         self.panels.act(
-            lambda: self.session.set_human(pose["eye"], pose["gaze"], None, pose.get("body"), pose.get("radii"))
+            lambda: self.session.set_human(
+                pose["eye"], pose["gaze"], None, pose.get("body"), pose.get("radii"), tracked=False
+            )
         )
 
     def _gaze_turned(self, gaze: np.ndarray) -> None:
         pose = self.session.human_pose()
         self.panels.act(
-            lambda: self.session.set_human(pose["eye"], gaze.tolist(), None, pose.get("body"), pose.get("radii"))
+            lambda: self.session.set_human(
+                pose["eye"], gaze.tolist(), None, pose.get("body"), pose.get("radii"), tracked=False
+            )
         )
 
     def _goal_moved(self, position: np.ndarray, wxyz: np.ndarray) -> None:
@@ -205,6 +209,7 @@ class Viewer:
             self.scene.set_segments((snap.p_ee, snap.gaze_point), snap.pairs, snap.d_s, snap.d_i, snap.person_pair)
             eye, gaze = np.array(snap.human["eye"]), np.array(snap.human["gaze"])
             self.scene.set_person(person.frame(snap.human), eye, gaze, snap.person, snap.human_stale)
+            self.scene.set_estimate(snap.estimate, snap.estimate_arrow)
             if snap.version != self.drawn_version:
                 self.scene.set_obstacles(snap.obstacles)
                 self.scene.set_view_cone(snap.view_cone)

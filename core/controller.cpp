@@ -231,6 +231,7 @@ Controller::Scales Controller::begin(const Vector& q, Period& period, Controller
   const Separation* watch = ssm.monitor(ws.state, *robot_, period);
   if (watch != nullptr) scales.monitor = ssm.time_scale(*watch, ws.state, period, state.previous_ssm_scale);
   watch_protective(period, watch, state);
+  scales.alone = period.task_scale;
   period.task_scale = period.task_scale * scales.monitor * state.resume_scale;
   period.separation = watch;
   return scales;
@@ -247,7 +248,7 @@ Status Controller::step(const Vector& q, Period period, ControllerState& state) 
   } else if (state.protective) {
     status = hold(period);
   } else {
-    status = fallback_ladder(period, state);
+    status = fallback_ladder(period, scales.alone, state);
   }
   // Solver tolerances are not limits; braking to rest is "0 clipped to the box".
   for (int j = 0; j < robot_->nv(); ++j) ws.qd[j] = np_min(np_max(ws.qd[j], ws.lower[j]), ws.upper[j]);
@@ -279,14 +280,16 @@ bool Controller::assemble(const Vector& q, Period period, const ControllerState&
   return build(rung == rungs ? held(period) : on_rung(period, kFallbacks[rung]));
 }
 
-Status Controller::fallback_ladder(const Period& period, ControllerState& state) {
+Status Controller::fallback_ladder(const Period& period, double alone_scale, ControllerState& state) {
   for (const Rung& rung : kFallbacks) {
     if (solve(on_rung(period, rung))) return rung.status;
     if (rung.status == Status::ok && period.human != nullptr) {
-      // Failed only because of the person (it solves without them): the person stops the robot.
+      // Failed only because of the person (it solves without their body among the obstacles,
+      // monitoring's rows and scale): the person stops the robot.
       Period alone = period;
       alone.obstacles = &workspace_.obstacles;
       alone.separation = nullptr;
+      alone.task_scale = alone_scale;
       if (solve(alone)) {
         state.protective = true;
         state.clear_time = 0.0;

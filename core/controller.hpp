@@ -132,6 +132,7 @@ class Controller {
   struct Scales {
     double guard = 1.0;    // the singularity guard's
     double monitor = 1.0;  // speed and separation monitoring's
+    double alone = 1.0;    // the period's task scale as it would be without the person
   };
   // The period with the box, the person among the obstacles, both scales and the separation
   // filled in, the protective stop watched; the scales.
@@ -143,7 +144,7 @@ class Controller {
   // ``period``'s obstacles and the person's parts, each swept over the prediction horizon
   // ssm.reaction_time and moving at the person's measured velocity (docs/method.md §4, §11).
   void scene(Period& period);
-  Status fallback_ladder(const Period& period, ControllerState& state);
+  Status fallback_ladder(const Period& period, double alone_scale, ControllerState& state);
   bool build(const Period& period);
   bool solve(const Period& period);
 

@@ -206,7 +206,7 @@ class Inputs:
         start += 24 * tasks
         self.person = self.array[start : start + 7]
         self.parts = self.array[start + 7 : start + 7 + PART_VALUES * len(PARTS)].reshape(len(PARTS), PART_VALUES)
-        assert start + 7 + PART_VALUES * len(PARTS) == size, "the core's inputs are not as solver/compiled.py reads them"
+        assert start + 7 + PART_VALUES * len(PARTS) == size, "the core lays its inputs out otherwise"
 
     def _poses(self, start: int, tasks: int) -> tuple[np.ndarray, np.ndarray]:
         positions = self.array[start : start + 3 * tasks].reshape(tasks, 3)
@@ -352,7 +352,7 @@ class CompiledPeriod:
     ) -> dict[str, Any]:
         """A whole offline run from rest at ``q`` (core/run.hpp): ``steps`` periods following
         ``trajectories`` (one per end effector) among ``first``'s obstacles and person, the person
-        moved by ``motion`` (None: still, their velocity not measured) as runner.human_of moves
+        moved by ``motion`` (None: still, their velocity not measured) as offline_person.human_of moves
         them; the result's rows as arrays (t, q, qd, ee_position, …, solve_time_us; status a
         list), the metrics of solver/runner.py's measure. ``covers_run`` is asked first."""
         human = first.human

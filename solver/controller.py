@@ -169,13 +169,14 @@ class Controller:
         ssm_scale = 1.0 if watch is None else monitor.time_scale(watch, state, period, self.previous_ssm_scale)
         self.previous_ssm_scale = ssm_scale
         self._watch_protective(state, period, watch)
+        alone = replace(period, obstacles=given)  # the period as it would be without the person
         period = replace(period, task_scale=period.task_scale * ssm_scale * self.resume_scale, separation=watch)
         if self.latched:
             status, qd, info = "fault_latched", np.zeros(self.robot.nv), {}
         elif self.protective:
             status, qd, info = self._hold(state, period)
         else:
-            status, qd, info = self._fallback_ladder(state, period, given)
+            status, qd, info = self._fallback_ladder(state, period, alone)
         # Solver tolerances are not limits; braking to rest is "0 clipped to the box".
         qd = np.minimum(np.maximum(qd, lower), upper)
         self.stopped_periods = self.stopped_periods + 1 if status == "stopped" else 0
@@ -221,14 +222,12 @@ class Controller:
         qd, info = self._solve(state, replace(period, **HOLD))
         return "protective_stop", np.zeros(self.robot.nv) if qd is None else qd, info
 
-    def _fallback_ladder(
-        self, state: KinematicState, period: Period, given: list
-    ) -> tuple[str, np.ndarray, dict]:
+    def _fallback_ladder(self, state: KinematicState, period: Period, alone: Period) -> tuple[str, np.ndarray, dict]:
         """Solves each rung of FALLBACKS in turn; qd = 0 (``stopped``, clipped to the box by
         the caller: the fastest braking allowed) when every rung fails. When the period fails only
-        because of the person (it solves with ``given``, the obstacles without the person, and no
-        monitoring), the person stops the robot: the protective stop, not a fallback
-        (docs/method.md §12.1)."""
+        because of the person (``alone``, the period without their body among the obstacles,
+        without monitoring's rows and scale, solves), the person stops the robot: the protective
+        stop, not a fallback (docs/method.md §12.1)."""
         info: dict[str, Any] = {}
         for status, changes in FALLBACKS:
             if "task_scale" in changes:  # the rungs scale the task further down
@@ -237,8 +236,7 @@ class Controller:
             if qd is not None:
                 return status, qd, info
             if not changes and period.human is not None:
-                alone, _ = self._solve(state, replace(period, obstacles=given, separation=None))
-                if alone is not None:
+                if self._solve(state, alone)[0] is not None:
                     self.protective, self.clear_time, self.resume_scale = True, 0.0, 0.0
                     return self._hold(state, period)
         return "stopped", np.zeros(self.robot.nv), info

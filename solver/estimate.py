@@ -23,9 +23,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.errors import ScenarioError
-from solver.person import JOINTS
+from solver.person import JOINTS, RADII, Body
+from solver.terms.base import Human
 
 REASONS = ("jump", "out_of_order", "reacquired")
+# The person may be this many σ of the least known joint from the estimate: what speed and
+# separation monitoring adds to Z (a 3D Gaussian lies beyond 2σ in one axis about once in 20).
+UNCERTAINTY_SIGMAS = 2.0
+# The acceleration [m/s²] by which a person's joint may leave its constant-velocity prediction:
+# a hand starting a reach (0 to 3 m/s within 0.3 s); over a 30 Hz tracker's 50 ms latency and
+# 33 ms between frames it adds 3.5 cm.
+PERSON_ACCELERATION = 10.0
 # The steady model's process noise [m²/s³]: a standing person's joints sway by millimetres.
 STEADY_Q = 0.01
 # The manoeuvring model's [m²/s³]: a joint going from rest to walking pace within a frame or two.
@@ -61,20 +69,46 @@ class Estimate:
     Attributes:
         positions: joint → (3,) position [m], predicted to the asked time.
         velocities: joint → (3,) velocity [m/s].
-        sigma: joint → 1-σ position uncertainty [m] of the axis least known, grown by the
-            prediction over the data's age.
+        sigma: joint → 1-σ uncertainty [m] of the filtered position at the joint's newest data,
+            the axis least known (what the prediction adds over the data's age is
+            :attr:`uncertainty`'s term).
         age: from the newest accepted data to the asked time [s].
+        ages: joint → from that joint's newest accepted data to the asked time [s].
     """
 
     positions: dict[str, np.ndarray]
     velocities: dict[str, np.ndarray]
     sigma: dict[str, float]
     age: float
+    ages: dict[str, float]
 
     @property
     def velocity(self) -> np.ndarray:
         """The person's velocity as one vector: the mean of the joints' velocities [m/s], (3,)."""
         return np.mean(list(self.velocities.values()), axis=0)
+
+    @property
+    def uncertainty(self) -> float:
+        """How far the person may be from the estimate [m]: UNCERTAINTY_SIGMAS σ of the joint least
+        known, plus how far a person accelerating at PERSON_ACCELERATION leaves a constant-velocity
+        prediction over the data's age, ½·a·age²; what speed and separation monitoring adds to Z
+        (docs/method.md §12.2)."""
+        return max(self.joint_uncertainty(name) for name in self.sigma)
+
+    def joint_uncertainty(self, name: str) -> float:
+        """How far joint ``name`` may be from its estimate [m] (see :attr:`uncertainty`)."""
+        drift = 0.5 * PERSON_ACCELERATION * max(self.ages[name], 0.0) ** 2
+        return UNCERTAINTY_SIGMAS * self.sigma[name] + drift
+
+    def human(self, eye: np.ndarray, gaze: np.ndarray, radii: dict[str, float] | None, head=None) -> Human:
+        """The person the controller sees: the estimated body (joints and their velocities) with
+        ``radii`` [m] (absent: the defaults), the eyes ``eye`` [m] carried from where the data put
+        the head (``head`` [m], when the data had one) to where the estimate has it, looking along
+        ``gaze``, and the estimate's :attr:`uncertainty`."""
+        if head is not None and "head" in self.positions:
+            eye = np.asarray(eye, float) + self.positions["head"] - np.asarray(head, float)
+        body = Body(dict(self.positions), {**RADII, **(radii or {})}, dict(self.velocities))
+        return Human(np.asarray(eye, float), np.asarray(gaze, float), body, uncertainty=self.uncertainty)
 
     def as_dict(self) -> dict:
         """The estimate as JSON-friendly lists: ``positions``, ``velocities`` (joint → [x, y, z]),
@@ -89,11 +123,6 @@ class Estimate:
             "velocity": velocity.tolist(),
             "speed": float(np.linalg.norm(velocity)),
         }
-
-
-def whole_velocity(estimate: Estimate) -> np.ndarray:
-    """The person's velocity as one vector: the mean of the joints' velocities [m/s], (3,)."""
-    return estimate.velocity
 
 
 def _positive(field: str, value: float, unit: str, zero: bool = False) -> float:
@@ -246,14 +275,19 @@ class PersonEstimate:
         dt = t - self._t[k]  # (K,) [s]
         d = dt[:, None]
         positions = c[:, 0] + d * c[:, 1]  # (K, 3) [m]
-        # F P Fᵀ + Q(|Δt|) per axis [m²]; a retrodiction (Δt < 0) grows it too.
-        variance = c[:, 2] + d * (2 * c[:, 3] + d * c[:, 4]) + (self._cq[k] * np.abs(dt) ** 3 / 3)[:, None]
+        # The filtered position's variance at the joint's newest data, per axis [m²]. Neither the
+        # prediction's F P Fᵀ nor Q is added: the mixture's velocity variance while the manoeuvring
+        # model weighs in (σ ≈ 2 m/s: a device for noticing a change, not a person's motion) would
+        # put a walking person's wrist half a metre from its prediction 80 ms on. What a person's
+        # acceleration adds over the data's age is Estimate.uncertainty's own term.
+        variance = c[:, 2]
         names = self._known_names
         return Estimate(
             dict(zip(names, positions)),
             dict(zip(names, c[:, 1])),
             dict(zip(names, np.sqrt(variance.max(axis=1)).tolist())),
             float(t) - self._latest,
+            dict(zip(names, dt.tolist())),
         )
 
     # -- the steps of an update -----------------------------------------------------------------

@@ -386,29 +386,40 @@ class Recording:
         clip, its floor): the floor lies this far below ``offset``."""
         return float(self.track.positions[0, self.track.root, 2])
 
-    def _segment(self, t: float) -> tuple[int, float, bool]:
-        """(frame i, fraction w ∈ [0, 1] toward frame i + 1, whether the track is moving) at time ``t`` [s]."""
+    def _segment(self, t: float) -> tuple[int, float, bool, int]:
+        """(frame i, fraction w ∈ [0, 1] toward frame i + 1, whether the track is moving, plays
+        completed before this one) at time ``t`` [s]."""
         times = self.track.times
         tau = self.rate * (t - self.start)
         if tau < 0.0:
-            return 0, 0.0, False
+            return 0, 0.0, False, 0
+        plays = 0
         if tau >= times[-1]:
             if not self.loop:
-                return len(times) - 2, 1.0, False
+                return len(times) - 2, 1.0, False, 0
+            plays = int(tau // times[-1])
             tau %= times[-1]
         i = min(int(np.searchsorted(times, tau, side="right")) - 1, len(times) - 2)
-        return i, (tau - times[i]) / (times[i + 1] - times[i]), True
+        return i, (tau - times[i]) / (times[i + 1] - times[i]), True, plays
+
+    @property
+    def stride(self) -> np.ndarray:
+        """(3,) how far one play carries the root over the floor [m]: a looped walk or run goes on
+        from where the last play ended, as a gait cycle does (the height is not carried)."""
+        P, root = self._positions, self.track.root
+        stride = P[-1, root] - P[0, root]
+        return np.array([stride[0], stride[1], 0.0])
 
     def positions_at(self, t: float) -> np.ndarray:
         """(J, 3) the joints at scenario time ``t`` [s], world frame [m], in :attr:`names`' order."""
-        i, w, _ = self._segment(t)
+        i, w, _, plays = self._segment(t)
         P = self._positions
-        return (1.0 - w) * P[i] + w * P[i + 1]
+        return (1.0 - w) * P[i] + w * P[i + 1] + plays * self.stride
 
     def velocities_at(self, t: float) -> np.ndarray:
         """(J, 3) the joints' velocities at ``t`` [m/s]: the derivative of :meth:`positions_at`
         (from the right at a frame; zero before the start and while holding)."""
-        i, _, moving = self._segment(t)
+        i, _, moving, _ = self._segment(t)
         if not moving:
             return np.zeros((len(self.names), 3))
         P, times = self._positions, self.track.times
@@ -426,10 +437,10 @@ class Recording:
         """How the head has moved by ``t`` [s] since the first frame: its translation (3,) [m]
         and the (3, 3) rotation about z by its change of heading (for a clip, the head's own
         forward axis; for a CSV, the shoulders' facing; none without both shoulders)."""
-        i, w, _ = self._segment(t)
+        i, w, _, plays = self._segment(t)
         head = self.track.head
         P, heading = self._positions, self.track.heading
-        translation = (1.0 - w) * P[i, head] + w * P[i + 1, head] - P[0, head]
+        translation = (1.0 - w) * P[i, head] + w * P[i + 1, head] - P[0, head] + plays * self.stride
         turn = (1.0 - w) * heading[i] + w * heading[i + 1] - heading[0]
         return translation, rotation_about_z(turn)
 

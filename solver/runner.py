@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +12,7 @@ import pinocchio as pin
 from solver.controller import FALLBACK_STATUSES, Controller
 from solver.geometry import Obstacle, closest_gaze_point, view_angle
 from solver.kinematics import KinematicState
-from solver.person import Body, Motion
+from solver.offline_person import OfflinePerson, human_of, motion_of, sensed
 from solver.scenario import Scenario
 from solver.terms import Human, Period
 from solver.terms.obstacles import robot_pairs
@@ -31,6 +31,7 @@ class Metrics:
     human_separation: float | None
     protective_distance: float | None
     view_angle: float | None
+    human_speed: float | None
 
 
 def measure(
@@ -41,32 +42,13 @@ def measure(
     pairs = robot_pairs(state, obstacles, np.inf) if obstacles else None
     nearest = float(pairs.distance.min()) if pairs else None
     if human is None:
-        return Metrics(state.p_ee.copy(), state.m, None, nearest, None, None, None)
+        return Metrics(state.p_ee.copy(), state.m, None, nearest, None, None, None, None)
     gaze = closest_gaze_point(state.p_ee, human.eye, human.gaze, data["human"]["model"], data["human"]["half_angle"])
     watch = separation(state, human, data["ssm"])
     protective = watch.protective(qd, data["ssm"]) if data["ssm"]["enabled"] else None
     angle = view_angle(state.p_ee, human.eye, human.gaze)
-    return Metrics(state.p_ee.copy(), state.m, gaze.distance, nearest, watch.distance, protective, angle)
-
-
-def human_of(scenario: Scenario, t: float = 0.0) -> Human | None:
-    """The scenario's person at time ``t`` [s]: moved by its ``motion`` so far, with the motion's
-    velocity as the measured one (none measured in a scenario without motion)."""
-    h = scenario.data["human"]
-    if "eye" not in h:
-        return None
-    body = Body.from_dict(h.get("body", {}), h.get("radii")) if "body" in h or "radii" in h else None
-    human = Human(np.array(h["eye"]), np.array(h["gaze"]), body)
-    motion = motion_of(scenario)
-    if motion is None:
-        return human
-    return replace(human.moved(motion.offset(t)), velocity=motion.velocity(t))
-
-
-def motion_of(scenario: Scenario) -> Motion | None:
-    """How the scenario's person moves, or None: they stand still, their velocity not measured."""
-    h = scenario.data["human"]
-    return Motion(tuple(h["motion"])) if "motion" in h else None
+    speed = float(watch.human_speed[watch.closest])
+    return Metrics(state.p_ee.copy(), state.m, gaze.distance, nearest, watch.distance, protective, angle, speed)
 
 
 ROWS = (
@@ -102,7 +84,8 @@ def run(scenario: Scenario) -> dict[str, Any]:
     steps = int(round(trajectories[0].duration / dt))
     obstacles = [Obstacle.from_dict(o) for o in scenario.data["obstacles"]]
     first = _period(trajectories, 0.0, 1.0, dt, obstacles, human_of(scenario))
-    if controller.compiled is not None and controller.compiled.covers_run(controller.terms, first):
+    compiled = controller.compiled is not None and not sensed(scenario)
+    if compiled and controller.compiled.covers_run(controller.terms, first):
         rows, hessian_clipped = _compiled_rows(scenario, controller, q, trajectories, steps, first)
     else:
         rows, hessian_clipped = _python_rows(scenario, controller, q, trajectories, steps, obstacles)
@@ -153,10 +136,14 @@ def _compiled_rows(
 def _python_rows(
     scenario: Scenario, controller: Controller, q, trajectories, steps: int, obstacles: list[Obstacle]
 ) -> tuple[dict[str, list], int]:
-    """The rows of the run, period by period: the reference."""
+    """The rows of the run, period by period: the reference. The controller sees the person the
+    sensor shows it; the metrics measure the true person (docs/scenarios.md)."""
     robot, dt = scenario.robot, scenario.dt
     trajectory = trajectories[0]
     rows: dict[str, list] = {k: [] for k in ROWS}
+    person = OfflinePerson(scenario) if human_of(scenario) is not None else None
+    if person is not None and sensed(scenario):
+        rows |= {"human_speed_estimated": [], "human_speed_true": []}
     hessian_clipped = 0
     # The trajectory's own clock: it runs at the pace the singularity guard and speed and
     # separation monitoring allow (1 unless the arm nears a singularity or the person), so
@@ -165,9 +152,10 @@ def _python_rows(
     for k in range(steps + 1):
         t = k * dt
         reference = trajectory.sample(clock)
-        human = human_of(scenario, t)
+        human = None if person is None else person.true(t)
+        seen = None if person is None else person.seen(t, human)
         if k < steps:
-            command = controller.step(q, _period(trajectories, clock, pace, dt, obstacles, human))
+            command = controller.step(q, _period(trajectories, clock, pace, dt, obstacles, seen))
             clock, pace = clock + pace * dt, command.time_scale
             state, qd = command.state, command.qd
             hessian_clipped += command.info.get("hessian_clipped", 0) > 0
@@ -190,9 +178,18 @@ def _python_rows(
         rows["human_separation"].append(metrics.human_separation)
         rows["protective_distance"].append(metrics.protective_distance)
         rows["view_angle"].append(metrics.view_angle)
+        if "human_speed_true" in rows:
+            rows["human_speed_true"].append(metrics.human_speed)
+            rows["human_speed_estimated"].append(float(_closest_speed(state, seen, scenario.data["ssm"])))
         q = q + dt * qd
         obstacles = [o.moved(dt) if o.velocity.any() else o for o in obstacles]
     return rows, hessian_clipped
+
+
+def _closest_speed(state: KinematicState, human: Human, values: dict) -> float:
+    """v_h of ``human`` at the robot's closest pair at ``state`` [m/s] (docs/method.md §12)."""
+    watch = separation(state, human, values)
+    return watch.human_speed[watch.closest]
 
 
 def _result(scenario: Scenario, rows: dict[str, list], hessian_clipped: int) -> dict[str, Any]:

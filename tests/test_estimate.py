@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 from solver.errors import ScenarioError
-from solver.estimate import REASONS, PersonEstimate, whole_velocity
+from solver.estimate import PERSON_ACCELERATION, REASONS, PersonEstimate
 from solver.person import JOINTS
 from solver.sensor import Sensor
 
@@ -74,8 +74,7 @@ def test_with_equal_models_the_covariance_settles_at_the_riccati_solution():
         estimate.update(k * T, START)
     t = 599 * T
     for ahead in (0.0, T, 0.1, 0.37):
-        Fa = np.array([[1.0, ahead], [0.0, 1.0]])
-        expected = np.sqrt((Fa @ posterior @ Fa.T + Q(ahead))[0, 0])
+        expected = np.sqrt(posterior[0, 0])  # at the newest data: the age is uncertainty's term
         for name in JOINTS:
             assert estimate.predict(t + ahead).sigma[name] == pytest.approx(expected, rel=1e-9)
     # One measurement 1 mm off moves the estimate by the steady gain times the innovation.
@@ -158,8 +157,7 @@ def test_the_filter_is_the_textbook_imm_with_the_mode_probabilities_shared_by_th
             for name, reference in references.items():
                 t_seen, position, velocity, cov, q_mix = [r for r in reference if r[0] <= t][-1]
                 dt = t + ahead - t_seen  # from the joint's newest data
-                F = np.array([[1.0, dt], [0.0, 1.0]])
-                variance = (F @ cov @ F.T)[:, 0, 0] + q_mix * dt**3 / 3
+                variance = cov[:, 0, 0]
                 np.testing.assert_allclose(e.positions[name], position + dt * velocity, rtol=0, atol=1e-12)
                 np.testing.assert_allclose(e.velocities[name], velocity, rtol=0, atol=1e-9)
                 assert e.sigma[name] == pytest.approx(np.sqrt(variance.max()), rel=1e-9)
@@ -192,7 +190,10 @@ def test_a_prediction_moves_each_joint_on_at_its_velocity_and_grows_its_uncertai
     for name in JOINTS:
         np.testing.assert_allclose(later.positions[name], now.positions[name] + 0.25 * now.velocities[name], atol=1e-12)
         np.testing.assert_array_equal(later.velocities[name], now.velocities[name])
-        assert later.sigma[name] > now.sigma[name] > 0
+        assert later.sigma[name] == now.sigma[name] > 0  # the filtered position's, at the newest data
+        drift = 0.5 * PERSON_ACCELERATION * 0.25**2  # a person's acceleration over the age
+        assert later.joint_uncertainty(name) == pytest.approx(now.joint_uncertainty(name) + drift, rel=1e-12)
+    assert later.uncertainty == pytest.approx(now.uncertainty + 0.5 * PERSON_ACCELERATION * 0.25**2)
 
 
 def test_the_person_s_velocity_is_the_mean_joint_velocity_and_the_estimate_serialises():
@@ -203,7 +204,7 @@ def test_the_person_s_velocity_is_the_mean_joint_velocity_and_the_estimate_seria
         estimate.update(k / RATE, noisy(moved(WALK * k / RATE), rng, 0.01))
     e = estimate.predict(0.7)
     mean = sum(e.velocities[name] for name in JOINTS) / len(JOINTS)
-    np.testing.assert_allclose(whole_velocity(e), mean, atol=1e-15)
+    np.testing.assert_allclose(e.velocity, mean, atol=1e-15)
     data = json.loads(json.dumps(e.as_dict()))
     assert data["speed"] == pytest.approx(np.linalg.norm(mean))
     assert data["positions"]["head"] == pytest.approx(e.positions["head"].tolist())
@@ -217,7 +218,7 @@ def standing(noise: float) -> tuple[np.ndarray, np.ndarray]:
     """Each joint's speed (samples, J) and the person's (samples,) [m/s] after a 1 s settle, 10 seeds."""
     estimates = [e for seed in SEEDS for t, e in track(lambda t: np.zeros(3), noise, seed, 4.0) if t >= 1.0]
     joints = np.array([np.linalg.norm(velocities(e), axis=1) for e in estimates])
-    return joints, np.array([np.linalg.norm(whole_velocity(e)) for e in estimates])
+    return joints, np.array([np.linalg.norm(e.velocity) for e in estimates])
 
 
 def test_a_person_standing_still_reads_under_0_1_m_s_per_joint_at_the_95th_percentile():
@@ -238,7 +239,7 @@ def test_a_person_who_starts_walking_reads_within_10_percent_from_0_3_s_after_th
         joint_errors = []
         for t, e in track(lambda t: WALK * max(t - start, 0.0), 0.01, seed, start + 2.0):
             if t >= start + 0.3 - 1e-9:  # the person's velocity: at most 0.066 m/s off measured
-                assert np.linalg.norm(whole_velocity(e) - WALK) <= 0.1, (seed, t)
+                assert np.linalg.norm(e.velocity - WALK) <= 0.1, (seed, t)
             if t >= start + 0.5 - 1e-9:
                 joint_errors.append(np.linalg.norm(velocities(e) - WALK, axis=1))
         # each joint on its own, from 0.5 s after the start: 95 % of its readings within 10 %
@@ -336,7 +337,11 @@ def test_an_absent_joint_is_predicted_and_a_new_one_starts_at_its_measurement():
     # the pelvis was last seen at 19/30 s; it has walked on since at its velocity, less sure
     np.testing.assert_allclose(e.velocities["pelvis"], WALK, atol=0.05)
     np.testing.assert_allclose(e.positions["pelvis"], START["pelvis"] + WALK * 29 / RATE, atol=0.02)
-    assert e.sigma["pelvis"] > 2 * e.sigma["head"]
+    assert e.ages["pelvis"] == pytest.approx(10 / RATE) and e.ages["head"] == 0.0
+    assert (
+        e.joint_uncertainty("pelvis") > e.joint_uncertainty("head") + 0.5 * PERSON_ACCELERATION * (10 / RATE) ** 2 / 2
+    )
+    assert e.uncertainty == e.joint_uncertainty("pelvis")
     e = PersonEstimate(0.01)
     e.update(0.0, {"head": START["head"]})
     first = e.predict(0.0)

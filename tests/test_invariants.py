@@ -9,7 +9,8 @@ from solver import runner, scenario
 from solver.robots import load_robot
 from tests.conftest import Q_HOME
 
-NORMAL_STATUSES = ("ok", "singularity_slowdown", "singularity_stop", "ssm_slowdown", "protective_stop")  # others: fallbacks
+# the statuses that are not fallbacks
+NORMAL_STATUSES = ("ok", "singularity_slowdown", "singularity_stop", "ssm_slowdown", "protective_stop")
 
 
 def check_invariants(data: dict, result: dict, max_fallbacks: int = 0, below_d_s: float = 1e-4) -> None:

@@ -1,4 +1,4 @@
-"""The whole person in the live app (docs/api.md): bodies through PUT /api/human, the velocity
+"""The whole person in the live app (docs/api.md): bodies through PUT /api/human, the
 estimate the controller gets, the stale body as a keep-out volume, speed and separation
 monitoring's parameters and readings, a scenario's motion and the Person folder's walk.
 
@@ -49,7 +49,9 @@ def test_a_body_put_shows_in_get_and_in_the_period(client):
     radii = {"torso": 0.2, "forearm": 0.05}
     put = client.put("/api/human", json={**HUMAN, "radii": radii})
     assert put.status_code == 200
-    assert client.get("/api/human").json() == {**HUMAN, "radii": radii}
+    got = client.get("/api/human").json()
+    assert got.pop("estimate")["positions"].keys() == BODY.keys()  # a body from the API feeds the estimate
+    assert got == {**HUMAN, "radii": radii}
     without = client.put("/api/human", json={"eye": EYE, "gaze": GAZE})  # a whole person: no body now
     assert without.json() == {"eye": EYE, "gaze": GAZE}
 
@@ -69,11 +71,15 @@ BAD_BODIES = [
 @pytest.mark.parametrize("body,field", BAD_BODIES, ids=[f for _, f in BAD_BODIES])
 def test_bad_bodies_are_rejected_naming_the_field_and_change_nothing(client, body, field):
     client.put("/api/human", json=HUMAN)
-    before = client.get("/api/human").json()
+
+    def data() -> dict:  # the person as given (the estimate's prediction moves on with time)
+        return {k: v for k, v in client.get("/api/human").json().items() if k != "estimate"}
+
+    before = data()
     text = json.dumps(body).replace('"NaN"', "[NaN, -0.9, 0.0]")
     response = client.put("/api/human", content=text, headers={"content-type": "application/json"})
     assert response.status_code == 422 and field in json.dumps(response.json()["detail"])
-    assert client.get("/api/human").json() == before
+    assert data() == before
 
 
 def test_the_solvers_helpers_name_the_field_for_the_gui_path_too():
@@ -94,43 +100,38 @@ def test_the_solvers_helpers_name_the_field_for_the_gui_path_too():
 # -- the velocity estimate ----------------------------------------------------------------------
 
 
-def test_two_bodies_a_tenth_of_a_second_and_5_cm_apart_give_half_a_metre_per_second(client):
-    client.put("/api/human", json=HUMAN)
-    time.sleep(0.3)  # longer than the estimate holds: the next PUT starts afresh
-    first = time.monotonic()
-    assert client.put("/api/human", json=HUMAN).status_code == 200
-    first_answered = time.monotonic()
-    assert client.get("/api/state").json()["human"]["velocity"] is None  # one body: nothing measured
-    time.sleep(max(0.0, first + 0.1 - time.monotonic()))
-    second = time.monotonic()
-    client.put("/api/human", json=shifted(HUMAN, [0.05, 0.0, 0.0]))
-    second_answered = time.monotonic()
+def test_bodies_5_cm_apart_every_tenth_of_a_second_read_half_a_metre_per_second(client):
+    client.put("/api/human", json={"eye": EYE, "gaze": GAZE})  # no body: the estimate restarts
+    assert client.get("/api/state").json()["human"]["velocity"] is None  # nothing measured
+    t0 = time.time() - 1.0
+    for k in range(11):  # stamped by the tracker's clock (Unix time): the server's pace does not matter
+        put = client.put("/api/human", json={**shifted(HUMAN, [0.05 * k, 0.0, 0.0]), "t": t0 + 0.1 * k})
+        assert put.status_code == 200
     velocity = client.get("/api/state").json()["human"]["velocity"]
-    assert velocity is not None
-    # Over the server's own interval between the PUTs (about 0.1 s), which lies within what the client saw
-    # of them, however loaded the machine: 5 cm over it
-    assert 0.05 / (second_answered - first) * (1 - 1e-9) <= velocity[0] <= 0.05 / (second - first_answered) * (1 + 1e-9)
-    assert abs(velocity[1]) < 1e-9 and abs(velocity[2]) < 1e-9
-    time.sleep(0.3)
-    assert client.get("/api/state").json()["human"]["velocity"] is None  # no new body: it lapses
+    assert velocity[0] == pytest.approx(0.5, abs=0.05)
+    assert abs(velocity[1]) < 0.05 and abs(velocity[2]) < 0.05
 
 
 def test_the_controller_gets_the_estimated_velocity_and_the_body():
     session = Session(scenario.read("s4-gaze"))
     periods = recording(session)
-    session.set_human(EYE, GAZE, 1.0, BODY)
+    t0 = time.time() - 1.1  # the last 1.1 s, stamped on the tracker's clock (Unix time)
+    session.set_human(EYE, GAZE, 1.0, BODY, t=t0)
     session.tick()
-    assert periods[-1].human.velocity is None
-    time.sleep(0.05)
-    session.set_human(EYE, GAZE, 1.0, shifted(HUMAN, [0.0, 0.02, 0.0])["body"])
+    assert not periods[-1].human.body.velocities["pelvis"].any()  # one body: standing, as far as anyone knows
+    for k in range(1, 11):
+        session.set_human(EYE, GAZE, 1.0, shifted(HUMAN, [0.0, 0.04 * k, 0.0])["body"], t=t0 + 0.1 * k)
     session.tick()
     human = periods[-1].human
-    assert human.velocity is not None and human.velocity[1] == pytest.approx(0.4, rel=0.3)
-    assert human.velocity[0] == 0.0 and human.velocity[2] == 0.0
-    np.testing.assert_allclose(human.body.joints["pelvis"], np.add(BODY["pelvis"], [0.0, 0.02, 0.0]))
-    time.sleep(0.2)
+    assert human.body.velocities["pelvis"][1] == pytest.approx(0.4, abs=0.05)
+    assert abs(human.body.velocities["pelvis"][0]) < 0.05 and abs(human.body.velocities["pelvis"][2]) < 0.05
+    assert human.uncertainty > 0
+    # where the last body was, 0.1 s ago by its stamp, moved on at 0.4 m/s: the latency is made up for
+    ahead = 0.4 * (time.time() - (t0 + 1.0))
+    np.testing.assert_allclose(human.body.joints["pelvis"], np.add(BODY["pelvis"], [0.0, 0.4 + ahead, 0.0]), atol=0.02)
+    session.set_human(EYE, GAZE, None, BODY, tracked=False)  # placed (a drag): still, where it is put
     session.tick()
-    assert periods[-1].human.velocity is None
+    assert periods[-1].human.velocity is None and periods[-1].human.body.velocities is None
 
 
 # -- stale data: the whole last known body is a keep-out volume --------------------------------

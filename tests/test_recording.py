@@ -188,12 +188,24 @@ def test_start_rate_hold_and_loop_follow_their_closed_forms():
         t = start + tau / rate
         np.testing.assert_allclose(late.positions_at(t), base.positions_at(tau), atol=1e-12)
         np.testing.assert_allclose(late.velocities_at(t), rate * base.velocities_at(tau), atol=1e-9)
-        for k in (1, 3):  # a loop plays again from the first frame
-            np.testing.assert_allclose(looped.positions_at(t + k * late.duration), late.positions_at(t), atol=1e-9)
+        for k in (1, 3):  # a loop plays again, each play carried on by the root's stride over the floor
+            expected = late.positions_at(t) + k * looped.stride
+            np.testing.assert_allclose(looped.positions_at(t + k * late.duration), expected, atol=1e-9)
     for t in (start + late.duration + 1e-9, start + late.duration + 5.0):  # after the end: the last frame, at rest
         np.testing.assert_array_equal(late.positions_at(t), late.positions[-1])
         np.testing.assert_array_equal(late.velocities_at(t), 0.0)
     assert np.abs(looped.velocities_at(start + late.duration + 0.1)).max() > 0.1  # a loop keeps moving
+    P, root = looped.positions, track.root
+    np.testing.assert_allclose(looped.stride, [*(P[-1, root] - P[0, root])[:2], 0.0])  # the height is not carried
+
+
+def test_a_looped_walk_goes_on_walking():
+    """The walk cycle looped: the pelvis advances every play by one stride, with no jump back."""
+    walk = Recording(load_clip("mocap:walk"), loop=True)
+    times = np.arange(0.0, 4 * walk.duration, 0.01)
+    pelvis = np.array([walk.joints(t)["pelvis"] for t in times])
+    assert np.abs(np.diff(pelvis[:, 0])).max() < 0.03  # no jump back at a wrap (≤ 3 m/s over 10 ms)
+    assert pelvis[-1, 0] - pelvis[0, 0] > 3.5 * walk.stride[0] > 3.5 * 1.0
 
 
 @pytest.mark.parametrize("clip", CLIP_NAMES)
