@@ -1,5 +1,5 @@
 """The estimate of the person: a filter between the tracker's noisy, late and gappy joint
-positions and the controller (docs/method.md, "The estimate of the person").
+positions and the controller (docs/method.md §12.2).
 
 Each joint, each axis, follows a constant-velocity model. Two Kalman filters share it, a
 steady one and a manoeuvring one, and an interacting multiple model (IMM, Bar-Shalom) mixes

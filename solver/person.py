@@ -80,7 +80,7 @@ class Body:
         joints: joint name (one of :data:`JOINTS`) → world position [m], (3,) arrays.
         radii: radius key (one of :data:`RADII`) → radius [m], every key present.
         velocities: joint name → velocity [m/s] for every joint in ``joints`` (an estimate's,
-            docs/method.md §13), or None when the body's velocity is not measured.
+            docs/method.md §12.2), or None when the body's velocity is not measured.
     """
 
     joints: dict[str, np.ndarray]

@@ -212,6 +212,7 @@ def _result(scenario: Scenario, rows: dict[str, list], hessian_clipped: int) -> 
         "fallbacks": sum(s in FALLBACK_STATUSES for s in rows["status"]),
         "guard_periods": sum(s.startswith("singularity") for s in rows["status"]),
         "ssm_periods": sum(s.startswith("ssm") for s in rows["status"]),
+        "protective_stops": sum(s == "protective_stop" for s in rows["status"]),
         "min_human_separation": float(min(separations)) if separations else None,
         "median_solve_time_us": float(np.median(rows["solve_time_us"][:-1])) if len(rows["t"]) > 1 else 0.0,
         "hessian_clipped_periods": hessian_clipped,

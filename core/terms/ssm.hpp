@@ -25,7 +25,7 @@ struct SpeedSeparationParameters {
 
 // v_max(d) ≥ 0: the robot speed toward the person at which S_p = d, 0 where even v_r = 0 gives
 // S_p ≥ d (docs/method.md §12).
-// ``estimated`` is the estimate's position uncertainty, added to Z [m] (docs/method.md §13).
+// ``estimated`` is the estimate's position uncertainty, added to Z [m] (docs/method.md §12.2).
 double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values,
                      double estimated = 0.0);
 

@@ -25,7 +25,7 @@ struct Human {
   // speeds ½‖v_b − v_a‖ [m/s] (solver/person.py's Capsules), when measured.
   Eigen::Matrix<double, 3, kMaxParts> part_velocity = Eigen::Matrix<double, 3, kMaxParts>::Zero();
   Eigen::Matrix<double, kMaxParts, 1> part_spread = Eigen::Matrix<double, kMaxParts, 1>::Zero();
-  double uncertainty = 0.0;  // the estimate's position uncertainty added to Z [m] (docs/method.md §13)
+  double uncertainty = 0.0;  // the estimate's position uncertainty added to Z [m] (docs/method.md §12.2)
 
   // A part's row as solver/compiled.py's parts_of packs it: a (3), b (3), radius, velocity (3),
   // spread: kPartValues numbers.

@@ -29,7 +29,7 @@ class Human:
             takes the person as still and speed and separation monitoring assumes
             ``ssm.human_speed`` toward the robot.
         uncertainty: how far the person may be from where the data puts them [m] (the
-            estimate's, docs/method.md §13), added to speed and separation monitoring's Z.
+            estimate's, docs/method.md §12.2), added to speed and separation monitoring's Z.
     """
 
     eye: np.ndarray

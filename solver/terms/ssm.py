@@ -40,7 +40,7 @@ def protective_distance(
         v_h: the person's speed toward the robot [m/s].
         values: the ``ssm`` section (``reaction_time`` T_r, ``deceleration`` a, ``intrusion`` C,
             ``uncertainty`` Z).
-        estimated: the estimate's own position uncertainty, added to Z [m] (docs/method.md §13).
+        estimated: the estimate's own position uncertainty, added to Z [m] (docs/method.md §12.2).
     """
     v_r = np.maximum(v_r, 0.0)
     t_r, a = values["reaction_time"], values["deceleration"]
