@@ -1,4 +1,5 @@
-# The two quick-start commands of the README: `make app` and `make test`; and `make bench`.
+# The two quick-start commands of the README: `make app` and `make test`; `make check` (the fast
+# tier), `make lint` and `make bench`.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 STAMP := $(VENV)/.installed
@@ -27,7 +28,7 @@ $(PEERS_STAMP):
 	$(PEERS)/bin/pip install --quiet 'placo==$(PLACO_VERSION)'
 	touch $(PEERS_STAMP)
 
-.PHONY: setup app test bench
+.PHONY: setup app test check lint bench
 setup: $(STAMP)
 
 app: $(STAMP)
@@ -35,6 +36,16 @@ app: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
+
+# The fast tier for daily work: everything but the tests marked slow.
+check: $(STAMP)
+	$(VENV)/bin/python -m pytest -m "not slow"
+
+# What CI runs before the tests: ruff (lint and format) on the Python, clang-format on core/.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/clang-format --dry-run --Werror core/*.cpp core/*.hpp core/terms/*.cpp core/terms/*.hpp
 
 bench: $(BENCH_STAMP) $(PEERS_STAMP)
 	$(VENV)/bin/python -m solver bench $(BENCH_ARGS)

@@ -15,7 +15,7 @@ from app.compiled_loop import SPIN_SHARE, LiveLoop
 from app.limits import Limits
 from app.loop import GIL_SWITCH_INTERVAL
 from app.origin import OriginPolicy
-from app.session import LIVE_RATE, Session
+from app.session import LIVE_RATE, TRACKER_NOISE, Session
 from app.tuning import Tuner
 from solver import scenario
 from solver.errors import CobotError
@@ -48,6 +48,14 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         " 100 Hz for every shipped one)",
     )
     parser.add_argument(
+        "--tracker-noise",
+        type=float,
+        default=TRACKER_NOISE,
+        metavar="M",
+        help="the human tracker's noise per coordinate that the person's estimate assumes [m], 0 to 0.2"
+        f" (default {TRACKER_NOISE:g})",
+    )
+    parser.add_argument(
         "--token",
         default=os.environ.get("COBOT_TOKEN"),
         help="required by every port the app opens: the API (Authorization: Bearer TOKEN) and the 3D page"
@@ -59,7 +67,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         default=None,
         metavar="US",
         help="the compiled loop spins this long before each deadline instead of sleeping, 0 to below the period"
-        f" (default {SPIN_SHARE:.0%} of the period)",
+        f" (default {SPIN_SHARE * 100:.0f}%% of the period)",
     )
     defaults = Limits()
     parser.add_argument(
@@ -107,6 +115,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--rate must be within {low:g} to {high:g} Hz, got {args.rate:g}")
     if args.loop_spin is not None and not 0 <= args.loop_spin < 1e6 / (args.rate or high):
         parser.error(f"--loop-spin must be at least 0 and below the period, got {args.loop_spin:g}")
+    if not 0 <= args.tracker_noise <= 0.2:
+        parser.error(f"--tracker-noise must be within 0 to 0.2 m, got {args.tracker_noise:g}")
     if args.max_run_periods < 1:
         parser.error(f"--max-run-periods must be at least 1, got {args.max_run_periods}")
     if not is_loopback(args.host) and not args.token:
@@ -117,7 +127,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     try:
-        session = Session(scenario.read(args.scenario), rate=args.rate)
+        session = Session(scenario.read(args.scenario), rate=args.rate, tracker_noise=args.tracker_noise)
     except CobotError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -168,7 +168,7 @@ class Session:
         rate: the live loop's rate [Hz] within :data:`LIVE_RATE`; None: the scenario's ``1/dt``.
     """
 
-    def __init__(self, scenario: Scenario, rate: float | None = None):
+    def __init__(self, scenario: Scenario, rate: float | None = None, tracker_noise: float = TRACKER_NOISE):
         self.lock = threading.RLock()
         self.rate = rate
         self.live = None  # the compiled loop's mailbox (solver._core.LiveLoop) while it drives the session
@@ -182,7 +182,7 @@ class Session:
         self.fallback_periods = 0  # periods since start whose status was a fallback (GET /api/health)
         self.protective_stops = 0  # periods since start whose status was protective_stop (GET /api/health)
         self.tracker_rejected = 0  # joint measurements the estimate refused since start (GET /api/health)
-        self.estimate = PersonEstimate(TRACKER_NOISE)
+        self.estimate = PersonEstimate(tracker_noise)
         self.load(scenario)
 
     # -- loading and control -------------------------------------------------------------

@@ -1,14 +1,14 @@
 // The Python module solver._core: arrays in, arrays out (solver/compiled.py is its only user).
-#include "live_loop.hpp"
-#include "run.hpp"
-
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
-#include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/optional.h>
+#include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
+
+#include "live_loop.hpp"
+#include "run.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -52,48 +52,75 @@ Parameters parsed(Parameters p, nb::dict values) {
       const std::string key = text(key_handle), field = section.empty() ? key : section + "." + key;
       const auto number = [&] { return nb::cast<double>(value); };
       const auto flag = [&] { return nb::cast<bool>(value); };
-      if (field == "q_weight") p.tracking.q_weight = number();
-      else if (field == "joint_limits.rho_i") p.joint_limits.rho_i = number();
-      else if (field == "joint_limits.rho_s") p.joint_limits.rho_s = number();
-      else if (field == "joint_limits.xi") p.joint_limits.xi = number();
-      else if (field == "collision.enabled") p.collision.enabled = flag();
-      else if (field == "collision.d_i") p.collision.d_i = number();
-      else if (field == "collision.d_s") p.collision.d_s = number();
-      else if (field == "collision.xi") p.collision.xi = number();
-      else if (field == "relaxation.enabled") p.relaxation.enabled = flag();
-      else if (field == "relaxation.t_rho") p.relaxation.t_rho = number();
-      else if (field == "relaxation.q_low") p.relaxation.q_low = number();
-      else if (field == "relaxation.q_high") p.relaxation.q_high = number();
+      if (field == "q_weight")
+        p.tracking.q_weight = number();
+      else if (field == "joint_limits.rho_i")
+        p.joint_limits.rho_i = number();
+      else if (field == "joint_limits.rho_s")
+        p.joint_limits.rho_s = number();
+      else if (field == "joint_limits.xi")
+        p.joint_limits.xi = number();
+      else if (field == "collision.enabled")
+        p.collision.enabled = flag();
+      else if (field == "collision.d_i")
+        p.collision.d_i = number();
+      else if (field == "collision.d_s")
+        p.collision.d_s = number();
+      else if (field == "collision.xi")
+        p.collision.xi = number();
+      else if (field == "relaxation.enabled")
+        p.relaxation.enabled = flag();
+      else if (field == "relaxation.t_rho")
+        p.relaxation.t_rho = number();
+      else if (field == "relaxation.q_low")
+        p.relaxation.q_low = number();
+      else if (field == "relaxation.q_high")
+        p.relaxation.q_high = number();
       else if (field == "relaxation.profile")
         p.relaxation.profile = choice<Profile>(text(value), field, {{"log", Profile::log}, {"value", Profile::value}});
       else if (field == "relaxation.bound") {
         const auto bound = nb::cast<std::vector<double>>(value);
         require(bound.size() == 6, field + ": expected 6 numbers");
         for (int k = 0; k < 6; ++k) p.relaxation.bound[k] = bound[k];
-      }
-      else if (field == "manipulability.alpha") p.manipulability.alpha = number();
-      else if (field == "manipulability.order") p.manipulability.order = nb::cast<int>(value);
+      } else if (field == "manipulability.alpha")
+        p.manipulability.alpha = number();
+      else if (field == "manipulability.order")
+        p.manipulability.order = nb::cast<int>(value);
       else if (field == "manipulability.approach")
-        p.manipulability.approach = choice<Approach>(text(value), field, {{"linear", Approach::linear}, {"quadratic", Approach::quadratic}});
+        p.manipulability.approach =
+            choice<Approach>(text(value), field, {{"linear", Approach::linear}, {"quadratic", Approach::quadratic}});
       else if (field == "manipulability.gradient")
         p.manipulability.analytic = choice<bool>(text(value), field, {{"analytic", true}, {"numeric", false}});
-      else if (field == "human.beta") p.human.beta = number();
+      else if (field == "human.beta")
+        p.human.beta = number();
       else if (field == "human.approach")
-        p.human.approach = choice<Approach>(text(value), field, {{"linear", Approach::linear}, {"quadratic", Approach::quadratic}});
+        p.human.approach =
+            choice<Approach>(text(value), field, {{"linear", Approach::linear}, {"quadratic", Approach::quadratic}});
       else if (field == "human.model")
-        p.human.model = choice<GazeModel>(text(value), field,
-                                          {{"ray", GazeModel::ray}, {"line", GazeModel::line}, {"cone", GazeModel::cone}});
-      else if (field == "human.half_angle") p.human.half_angle = number();
-      else if (field == "singularity.enabled") p.singularity.enabled = flag();
-      else if (field == "singularity.m_slow") p.singularity.m_slow = number();
-      else if (field == "singularity.m_stop") p.singularity.m_stop = number();
-      else if (field == "ssm.enabled") p.ssm.enabled = flag();
-      else if (field == "ssm.human_speed") p.ssm.human_speed = number();
-      else if (field == "ssm.reaction_time") p.ssm.reaction_time = number();
-      else if (field == "ssm.deceleration") p.ssm.deceleration = number();
-      else if (field == "ssm.intrusion") p.ssm.intrusion = number();
-      else if (field == "ssm.uncertainty") p.ssm.uncertainty = number();
-      else throw InvalidInput(field + ": not a parameter of the compiled core");
+        p.human.model = choice<GazeModel>(
+            text(value), field, {{"ray", GazeModel::ray}, {"line", GazeModel::line}, {"cone", GazeModel::cone}});
+      else if (field == "human.half_angle")
+        p.human.half_angle = number();
+      else if (field == "singularity.enabled")
+        p.singularity.enabled = flag();
+      else if (field == "singularity.m_slow")
+        p.singularity.m_slow = number();
+      else if (field == "singularity.m_stop")
+        p.singularity.m_stop = number();
+      else if (field == "ssm.enabled")
+        p.ssm.enabled = flag();
+      else if (field == "ssm.human_speed")
+        p.ssm.human_speed = number();
+      else if (field == "ssm.reaction_time")
+        p.ssm.reaction_time = number();
+      else if (field == "ssm.deceleration")
+        p.ssm.deceleration = number();
+      else if (field == "ssm.intrusion")
+        p.ssm.intrusion = number();
+      else if (field == "ssm.uncertainty")
+        p.ssm.uncertainty = number();
+      else
+        throw InvalidInput(field + ": not a parameter of the compiled core");
     }
   }
   return p;
@@ -242,7 +269,6 @@ void write_outputs(const Workspace& ws, const ControllerState& carried, double* 
   }
 }
 
-
 // The live loop and the parameters last given to it (the base new values apply to).
 struct Live {
   Live(std::shared_ptr<Robot> robot, double dt, double spin)
@@ -271,12 +297,22 @@ NB_MODULE(_core, m) {
              MatrixIn capsule_b, const Vector& capsule_radii, const Vector& q_min, const Vector& q_max,
              const Vector& v_max, const Vector& a_max, double m_max) {
             require(capsule_a.cols() == 3 && capsule_b.cols() == 3, "capsule ends must be (B, 3)");
-            RobotDescription description{urdf_path,          joints, ee_frames, capsule_joints, capsule_a.transpose(),
-                                         capsule_b.transpose(), capsule_radii, q_min, q_max, v_max, a_max, m_max};
+            RobotDescription description{urdf_path,
+                                         joints,
+                                         ee_frames,
+                                         capsule_joints,
+                                         capsule_a.transpose(),
+                                         capsule_b.transpose(),
+                                         capsule_radii,
+                                         q_min,
+                                         q_max,
+                                         v_max,
+                                         a_max,
+                                         m_max};
             new (robot) Robot(description);
           },
-          "urdf_path"_a, "joints"_a, "ee_frames"_a, "capsule_joints"_a, "capsule_a"_a, "capsule_b"_a,
-          "capsule_radii"_a, "q_min"_a, "q_max"_a, "v_max"_a, "a_max"_a, "m_max"_a)
+          "urdf_path"_a, "joints"_a, "ee_frames"_a, "capsule_joints"_a, "capsule_a"_a, "capsule_b"_a, "capsule_radii"_a,
+          "q_min"_a, "q_max"_a, "v_max"_a, "a_max"_a, "m_max"_a)
       .def_prop_ro("nv", &Robot::nv);
 
   nb::class_<Trajectory>(m, "Trajectory")
@@ -384,7 +420,8 @@ NB_MODULE(_core, m) {
           "measured"_a, "offsets"_a, "velocities"_a,
           "A whole offline run (core/run.hpp) from rest at ``q0``: ``steps`` periods following one trajectory per "
           "end effector among the scenario's obstacles (29 values each) and, when ``has_human``, the person at "
-          "``eye`` looking along ``gaze`` with ``parts`` (a, b, radius, velocity, spread: 11 values each) at t = 0, moved by "
+          "``eye`` looking along ``gaze`` with ``parts`` (a, b, radius, velocity, spread: 11 values each) at t = 0, "
+          "moved by "
           "``offsets[k]`` at period k and at ``velocities[k]`` when ``measured`` ((N + 1, 3) each). Returns the "
           "result's rows as arrays, the statuses and the periods with clipped eigenvalues.")
       .def(
@@ -392,15 +429,16 @@ NB_MODULE(_core, m) {
           "The length of step's ``inputs``.")
       .def(
           "output_size",
-          [](const Core& core, int pairs, int monitored) { return output_size(core.controller.robot(), pairs, monitored); },
+          [](const Core& core, int pairs, int monitored) {
+            return output_size(core.controller.robot(), pairs, monitored);
+          },
           "pairs"_a, "monitored"_a = 0,
           "The length of step's ``out`` for at most ``pairs`` obstacle pairs and ``monitored`` robot–person pairs.")
       .def(
           "assemble",
           [](Core& core, const Inputs& inputs, MatrixIn obstacles, int rung) -> nb::object {
             const Period period = checked_period(core, inputs, obstacles);
-            if (!core.controller.assemble(core.q, period, core.carried, rung))
-              return nb::none();
+            if (!core.controller.assemble(core.q, period, core.carried, rung)) return nb::none();
             const QpProblem& p = core.controller.workspace().problem;
             nb::dict problem;
             problem["H"] = out(Matrix(p.H()));
@@ -421,9 +459,9 @@ NB_MODULE(_core, m) {
           [](Core& core, const std::string& kind, double value, long calls) {
             SolverFault& fault = core.controller.workspace().solver.fault;
             fault.kind = choice<SolverFault::Kind>(kind, "kind",
-                                {{"none", SolverFault::Kind::none},
-                                 {"fail", SolverFault::Kind::fail},
-                                 {"value", SolverFault::Kind::value}});
+                                                   {{"none", SolverFault::Kind::none},
+                                                    {"fail", SolverFault::Kind::fail},
+                                                    {"value", SolverFault::Kind::value}});
             fault.value = value;
             fault.calls = calls;
           },
@@ -432,7 +470,8 @@ NB_MODULE(_core, m) {
           "everywhere (``value``); ``none`` solves again.");
 
   nb::list statuses;
-  for (int k = 0; k <= static_cast<int>(Status::fault_latched); ++k) statuses.append(status_name(static_cast<Status>(k)));
+  for (int k = 0; k <= static_cast<int>(Status::fault_latched); ++k)
+    statuses.append(status_name(static_cast<Status>(k)));
   m.attr("STATUSES") = statuses;
   m.attr("LIVE_ROW_FIXED") = LiveRow::kFixed;
 
@@ -455,7 +494,8 @@ NB_MODULE(_core, m) {
             in->parameters_changed = true;
             live.parameters = parameters;
           },
-          "values"_a, "Applies {section: {key: value}} from the next period, all or nothing (ValueError naming the field).")
+          "values"_a,
+          "Applies {section: {key: value}} from the next period, all or nothing (ValueError naming the field).")
       .def(
           "set_scene",
           [](Live& live, MatrixIn obstacles, MatrixIn parts, bool human, const Vector3& eye, const Vector3& gaze,
@@ -538,18 +578,16 @@ NB_MODULE(_core, m) {
             in->loop_mode_changed = true;
           },
           "back_and_forth"_a)
-      .def(
-          "start",
-          [](Live& live) {
-            nb::gil_scoped_release release;
-            live.loop.start();
-          })
-      .def(
-          "stop",
-          [](Live& live) {
-            nb::gil_scoped_release release;
-            live.loop.stop();
-          })
+      .def("start",
+           [](Live& live) {
+             nb::gil_scoped_release release;
+             live.loop.start();
+           })
+      .def("stop",
+           [](Live& live) {
+             nb::gil_scoped_release release;
+             live.loop.stop();
+           })
       .def(
           "run_periods",
           [](Live& live, int periods) {
@@ -582,8 +620,9 @@ NB_MODULE(_core, m) {
               nb::gil_scoped_release release;
               counts = live.loop.timings(count, starts);
             }
-            return nb::make_tuple(out(Vector(Eigen::Map<Vector>(starts.data(), static_cast<Eigen::Index>(starts.size())))),
-                                  counts.periods, counts.missed, counts.overruns, counts.faults);
+            return nb::make_tuple(
+                out(Vector(Eigen::Map<Vector>(starts.data(), static_cast<Eigen::Index>(starts.size())))),
+                counts.periods, counts.missed, counts.overruns, counts.faults);
           },
           "count"_a,
           "(the starts [s, steady clock] of the last ``count`` periods, periods, missed periods, overruns, faults).");

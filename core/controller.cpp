@@ -89,16 +89,26 @@ void check(const Parameters& p) {
 
 const char* status_name(Status status) {
   switch (status) {
-    case Status::ok: return "ok";
-    case Status::ssm_slowdown: return "ssm_slowdown";
-    case Status::protective_stop: return "protective_stop";
-    case Status::singularity_slowdown: return "singularity_slowdown";
-    case Status::singularity_stop: return "singularity_stop";
-    case Status::relaxed: return "relaxed";
-    case Status::tracking_only: return "tracking_only";
-    case Status::task_scaled: return "task_scaled";
-    case Status::stopped: return "stopped";
-    case Status::fault_latched: return "fault_latched";
+    case Status::ok:
+      return "ok";
+    case Status::ssm_slowdown:
+      return "ssm_slowdown";
+    case Status::protective_stop:
+      return "protective_stop";
+    case Status::singularity_slowdown:
+      return "singularity_slowdown";
+    case Status::singularity_stop:
+      return "singularity_stop";
+    case Status::relaxed:
+      return "relaxed";
+    case Status::tracking_only:
+      return "tracking_only";
+    case Status::task_scaled:
+      return "task_scaled";
+    case Status::stopped:
+      return "stopped";
+    case Status::fault_latched:
+      return "fault_latched";
   }
   return "?";
 }
@@ -133,8 +143,8 @@ Controller::Controller(std::shared_ptr<const Robot> robot)
 }
 
 Parameters Controller::parameters() const {
-  return {tracking.values, joint_limits.values, obstacle_avoidance.values, relaxation.values,
-          manipulability.values, gaze.values, singularity.values, ssm.values};
+  return {tracking.values,       joint_limits.values, obstacle_avoidance.values, relaxation.values,
+          manipulability.values, gaze.values,         singularity.values,        ssm.values};
 }
 
 void Controller::configure(const Parameters& parameters) {
@@ -159,8 +169,8 @@ void Controller::scene(Period& period) {
       // Each part swept along its own velocity, its radius grown by the spread over the horizon.
       const Vector3 velocity = human.measured ? Vector3(human.part_velocity.col(k)) : Vector3::Zero();
       const double spread = human.measured ? human.part_spread[k] : 0.0;
-      ws.scene.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k] + spread * horizon,
-                           velocity, velocity * horizon);
+      ws.scene.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k] + spread * horizon, velocity,
+                           velocity * horizon);
     }
   }
   period.obstacles = &ws.scene;

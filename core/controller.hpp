@@ -4,6 +4,9 @@
 // latch, the clipping, and joints without a reading.
 #pragma once
 
+#include <array>
+#include <memory>
+
 #include "terms/gaze.hpp"
 #include "terms/joint_limits.hpp"
 #include "terms/manipulability.hpp"
@@ -12,9 +15,6 @@
 #include "terms/singularity.hpp"
 #include "terms/ssm.hpp"
 #include "terms/tracking.hpp"
-
-#include <array>
-#include <memory>
 
 namespace cobot {
 
@@ -36,7 +36,7 @@ enum class Status {
 const char* status_name(Status status);
 
 inline constexpr double kFeasibilityTolerance = 1e-6;  // largest constraint violation accepted from the solver
-inline constexpr int kLatchPeriods = 50;  // consecutive "stopped" periods after which the fault latches
+inline constexpr int kLatchPeriods = 50;               // consecutive "stopped" periods after which the fault latches
 // The protective stop (docs/method.md §12.1), as solver/controller.py's CLEAR_MARGIN, CLEAR_DWELL
 // and RESUME_TIME: it holds until the person has been clear by the margin [m] for the dwell [s];
 // the task then comes back over the resume time [s].
@@ -59,14 +59,14 @@ struct ControllerState {
 
 // Every term's parameters, by scenario section.
 struct Parameters {
-  TrackingParameters tracking;             // ""
-  JointLimitsParameters joint_limits;      // "joint_limits"
-  ObstacleParameters collision;            // "collision"
-  RelaxationParameters relaxation;         // "relaxation"
-  ManipulabilityParameters manipulability; // "manipulability"
-  GazeParameters human;                    // "human"
-  SingularityParameters singularity;       // "singularity"
-  SpeedSeparationParameters ssm;           // "ssm"
+  TrackingParameters tracking;              // ""
+  JointLimitsParameters joint_limits;       // "joint_limits"
+  ObstacleParameters collision;             // "collision"
+  RelaxationParameters relaxation;          // "relaxation"
+  ManipulabilityParameters manipulability;  // "manipulability"
+  GazeParameters human;                     // "human"
+  SingularityParameters singularity;        // "singularity"
+  SpeedSeparationParameters ssm;            // "ssm"
 };
 
 // Raises InvalidInput naming the first field that is not finite, out of its domain or
@@ -80,10 +80,10 @@ struct Workspace {
   explicit Workspace(const Robot& robot);
 
   KinematicState state;
-  Matrix3x target_positions, target_rotations;  // (3, E), (3, 3E): r(t + T) of every end effector
+  Matrix3x target_positions, target_rotations;        // (3, E), (3, 3E): r(t + T) of every end effector
   Matrix3x reference_positions, reference_rotations;  // r(t), likewise
-  Obstacles obstacles;  // the period's obstacles as given
-  Obstacles scene;      // and the person's parts among them, swept (Controller::scene)
+  Obstacles obstacles;                                // the period's obstacles as given
+  Obstacles scene;                                    // and the person's parts among them, swept (Controller::scene)
   Human human;
   Vector lower, upper;  // the period's box on qd
   Vector qd, z;

@@ -15,10 +15,10 @@
 // caller's to reset.
 #pragma once
 
+#include <vector>
+
 #include "controller.hpp"
 #include "trajectory.hpp"
-
-#include <vector>
 
 namespace cobot {
 

@@ -5,7 +5,6 @@
 #include <coal/shape/geometric_shapes.h>
 
 #include <Eigen/Geometry>
-
 #include <algorithm>
 #include <array>
 
@@ -44,8 +43,12 @@ void Obstacles::assign(const Obstacles& other) {
   count = other.count;
   std::copy_n(other.shape.begin(), count, shape.begin());
   std::copy_n(other.rotation.begin(), count, rotation.begin());
-  for (auto [to, from] : {std::pair{&a, &other.a}, {&b, &other.b}, {&center, &other.center}, {&size, &other.size},
-                          {&velocity, &other.velocity}, {&sweep, &other.sweep}})
+  for (auto [to, from] : {std::pair{&a, &other.a},
+                          {&b, &other.b},
+                          {&center, &other.center},
+                          {&size, &other.size},
+                          {&velocity, &other.velocity},
+                          {&sweep, &other.sweep}})
     to->leftCols(count) = from->leftCols(count);
   radius.head(count) = other.radius.head(count);
 }
@@ -177,9 +180,9 @@ void box_pairs(const Matrix3x& a, const Matrix3x& b, const Vector& radius, const
       const double reach = length / 2 + radius[body] + bounding_radius + max_distance;
       if (!((mid - center).norm() <= reach)) continue;
       const coal::Capsule capsule(radius[body], length);
-      const Matrix3 rotation = length > 1e-9
-                                   ? Eigen::Quaterniond::FromTwoVectors(Vector3::UnitZ(), axis / length).toRotationMatrix()
-                                   : Matrix3::Identity();
+      const Matrix3 rotation =
+          length > 1e-9 ? Eigen::Quaterniond::FromTwoVectors(Vector3::UnitZ(), axis / length).toRotationMatrix()
+                        : Matrix3::Identity();
       coal::DistanceResult result;
       const double d = coal::distance(&capsule, coal::Transform3s(rotation, mid), &box, box_placement, request, result);
       if (d > max_distance) continue;
@@ -199,8 +202,8 @@ void box_pairs(const Matrix3x& a, const Matrix3x& b, const Vector& radius, const
 
 }  // namespace
 
-void closest_points_swept(const Vector3& a1, const Vector3& b1, const Vector3& a2, const Vector3& b2,
-                          const Vector3& w, Vector3& c1, Vector3& c2) {
+void closest_points_swept(const Vector3& a1, const Vector3& b1, const Vector3& a2, const Vector3& b2, const Vector3& w,
+                          Vector3& c1, Vector3& c2) {
   // The squared distance is a convex quadratic in (s, u, τ) on the unit cube: 0 where the
   // segment crosses the parallelogram, otherwise least on a face of the cube. Candidates: the
   // four edges (segment–segment), each end's projection where it falls inside, the crossing.
@@ -213,7 +216,7 @@ void closest_points_swept(const Vector3& a1, const Vector3& b1, const Vector3& a
   closest_points_segments(a1, b1, b2, b2 + w, p1[3], p2[3]);
   const Vector3 normal = d.cross(w);
   const double dd = d.dot(d), dw = d.dot(w), ww = w.dot(w);
-  const double area = normal.dot(normal);  // = dd·ww − dw², the Gram determinant
+  const double area = normal.dot(normal);    // = dd·ww − dw², the Gram determinant
   const bool face = area > 1e-12 * dd * ww;  // a parallelogram, not a segment
   const double det = face ? area : 1.0;
   // Whether p's projection onto the plane falls inside the parallelogram; the projection.

@@ -2,9 +2,9 @@
 // (docs/method.md §4, §7), as solver/geometry.py computes them.
 #pragma once
 
-#include "common.hpp"
-
 #include <vector>
+
+#include "common.hpp"
 
 namespace cobot {
 
@@ -55,8 +55,8 @@ void capsule_pairs(const Matrix3x& a, const Matrix3x& b, const Vector& radius, c
 // The closest points c1 on segment a1–b1 and c2 on the parallelogram swept by segment a2–b2
 // along w, {a2 + u (b2 − a2) + τ w : u, τ ∈ [0, 1]}: the nearest of seven closed forms
 // (docs/method.md §11, solver/geometry.py's closest_points_swept).
-void closest_points_swept(const Vector3& a1, const Vector3& b1, const Vector3& a2, const Vector3& b2,
-                          const Vector3& w, Vector3& c1, Vector3& c2);
+void closest_points_swept(const Vector3& a1, const Vector3& b1, const Vector3& a2, const Vector3& b2, const Vector3& w,
+                          Vector3& c1, Vector3& c2);
 
 enum class GazeModel { ray, line, cone };
 

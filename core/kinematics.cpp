@@ -1,6 +1,9 @@
 // The only translation unit with Pinocchio's algorithms (they take most of the build time).
 #include "kinematics.hpp"
 
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <algorithm>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
@@ -8,11 +11,6 @@
 #include <pinocchio/algorithm/model.hpp>
 #include <pinocchio/parsers/urdf.hpp>
 #include <pinocchio/spatial/explog.hpp>
-
-#include <Eigen/Cholesky>
-#include <Eigen/LU>
-
-#include <algorithm>
 #include <sstream>
 
 namespace cobot {
@@ -68,7 +66,8 @@ Robot::Robot(const RobotDescription& description) : model_(std::make_unique<Mode
     model_->ee_ids.push_back(model.getFrameId(frame));
   }
   const auto check_vector = [&](const Vector& v, const char* name) {
-    require(v.size() == nv_ && v.allFinite(), std::string(name) + " must hold " + std::to_string(nv_) + " finite values");
+    require(v.size() == nv_ && v.allFinite(),
+            std::string(name) + " must hold " + std::to_string(nv_) + " finite values");
   };
   check_vector(description.q_min, "q_min");
   check_vector(description.q_max, "q_max");
@@ -88,7 +87,8 @@ Robot::Robot(const RobotDescription& description) : model_(std::make_unique<Mode
             "capsule joint index out of range");
   supports_ = ColumnMatrix::Zero(model.njoints, nv_);
   for (pinocchio::JointIndex j = 1; j < static_cast<pinocchio::JointIndex>(model.njoints); ++j)
-    for (size_t k = 1; k < model.supports[j].size(); ++k) supports_(j, model.joints[model.supports[j][k]].idx_v()) = 1.0;
+    for (size_t k = 1; k < model.supports[j].size(); ++k)
+      supports_(j, model.joints[model.supports[j][k]].idx_v()) = 1.0;
 }
 
 Robot::~Robot() = default;

@@ -4,11 +4,11 @@
 // Only kinematics.cpp includes Pinocchio: the rest of the core sees Eigen arrays.
 #pragma once
 
-#include "common.hpp"
-
 #include <memory>
 #include <string>
 #include <vector>
+
+#include "common.hpp"
 
 namespace cobot {
 
@@ -56,10 +56,10 @@ class Robot {
 // The kinematics at one configuration (solver/kinematics.py's KinematicState).
 struct KinematicState {
   Vector q;
-  Matrix3x ee_position;  // (3, E) every end effector, in the order of the robot's frames
-  Matrix3x ee_rotation;  // (3, 3E)
-  ColumnMatrix J;        // (6E, n) their LOCAL_WORLD_ALIGNED Jacobians, stacked
-  ColumnMatrix J_world;  // (6, n) spatial axes at the world origin, for point Jacobians
+  Matrix3x ee_position;           // (3, E) every end effector, in the order of the robot's frames
+  Matrix3x ee_rotation;           // (3, 3E)
+  ColumnMatrix J;                 // (6E, n) their LOCAL_WORLD_ALIGNED Jacobians, stacked
+  ColumnMatrix J_world;           // (6, n) spatial axes at the world origin, for point Jacobians
   Matrix3x capsule_a, capsule_b;  // (3, B) capsule ends in the world [m]
   double m = 0.0;                 // manipulability of the first end effector (docs/method.md §6)
   ColumnMatrix Y;                 // (6, n) (J Jᵀ)⁻¹ J of the first end effector, when m is defined

@@ -3,9 +3,9 @@
 // share (docs/method.md §5.1, §12).
 #pragma once
 
-#include "common.hpp"
-
 #include <Eigen/SVD>
+
+#include "common.hpp"
 
 namespace cobot {
 

@@ -5,12 +5,10 @@
 // try-locks at the start of a period) and reads what every period produced from a ring of rows
 // (LiveRow) and the loop's timing from a ring of period starts, both lock-free with one writer,
 // the loop: the loop never waits for a Python thread, which the OS may have descheduled while it
-// held a lock (priority inversion: measured, it delayed 1 kHz periods by up to 27 ms). Everything that is not per period (playing the person's motion, the tracker's
-// timeout, the velocity estimated from drags) stays in Python, which writes its outcome here.
+// held a lock (priority inversion: measured, it delayed 1 kHz periods by up to 27 ms). Everything that is not per
+// period (playing the person's motion, the tracker's timeout, the velocity estimated from drags) stays in Python, which
+// writes its outcome here.
 #pragma once
-
-#include "controller.hpp"
-#include "follower.hpp"
 
 #include <atomic>
 #include <chrono>
@@ -20,6 +18,9 @@
 #include <optional>
 #include <thread>
 #include <vector>
+
+#include "controller.hpp"
+#include "follower.hpp"
 
 namespace cobot {
 
@@ -32,8 +33,8 @@ struct LiveInputs {
   int steps = 0;                         // single periods to run while paused
   std::optional<Trajectory> trajectory;  // none: the loop keeps its own, and its clock
   double leg_time = 0.0;
-  bool goal_mode = false;               // a goal's segment, followed once; else the scenario's trajectory
-  std::optional<FollowerState> state;   // none: the loop keeps its own
+  bool goal_mode = false;              // a goal's segment, followed once; else the scenario's trajectory
+  std::optional<FollowerState> state;  // none: the loop keeps its own
   double sim_time = 0.0;
   bool loop_mode_changed = false;
   bool back_and_forth = true;  // at the trajectory's end: travel it back, else stop
@@ -47,7 +48,7 @@ struct LiveInputs {
   Matrix obstacles, parts;
   bool human = false;  // whether the period sees a person (not while stale)
   Vector3 eye = Vector3::Zero(), gaze = Vector3::UnitX();
-  bool measured = false;  // whether the person's velocities are measured
+  bool measured = false;     // whether the person's velocities are measured
   double uncertainty = 0.0;  // [m]
 
   bool parameters_changed = false;
@@ -85,9 +86,9 @@ struct LiveTimings {
 
 class LiveLoop {
  public:
-  static constexpr int kMaxCatchUp = 10;      // late periods run back to back before deadlines are dropped
-  static constexpr int kTimings = 1 << 17;    // period starts kept: timings() gives the last half (65 s at 1 kHz)
-  static constexpr int kRows = 1 << 13;       // rows kept for Python (8 s at 1 kHz)
+  static constexpr int kMaxCatchUp = 10;    // late periods run back to back before deadlines are dropped
+  static constexpr int kTimings = 1 << 17;  // period starts kept: timings() gives the last half (65 s at 1 kHz)
+  static constexpr int kRows = 1 << 13;     // rows kept for Python (8 s at 1 kHz)
 
   // ``dt`` [s] is the period; ``spin`` [s] how long before each deadline the thread stops
   // sleeping and spins (0: it only sleeps).

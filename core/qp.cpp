@@ -1,9 +1,8 @@
 // The only translation unit with ProxQP's templates.
 #include "qp.hpp"
 
-#include <proxsuite/proxqp/dense/dense.hpp>
-
 #include <optional>
+#include <proxsuite/proxqp/dense/dense.hpp>
 
 namespace cobot {
 
@@ -70,8 +69,7 @@ void QpProblem::pad(int capacity) {
 }
 
 bool QpProblem::finite() const {
-  return H().allFinite() && g().allFinite() && A().allFinite() && b().allFinite() && C().allFinite() &&
-         u().allFinite();
+  return H().allFinite() && g().allFinite() && A().allFinite() && b().allFinite() && C().allFinite() && u().allFinite();
 }
 
 double QpProblem::violation(const Eigen::Ref<const Vector>& z) {

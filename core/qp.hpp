@@ -8,11 +8,11 @@
 // their top-left blocks.
 #pragma once
 
-#include "common.hpp"
-#include "geometry.hpp"
-
 #include <array>
 #include <memory>
+
+#include "common.hpp"
+#include "geometry.hpp"
 
 namespace cobot {
 
@@ -52,7 +52,7 @@ struct Separation;
 
 // What the terms measured this period, for results and the app (solver/qp.py's QpBlock.info).
 struct Info {
-  const Pairs* pairs = nullptr;  // set by the obstacle term when it ran
+  const Pairs* pairs = nullptr;            // set by the obstacle term when it ran
   const Separation* separation = nullptr;  // set by speed and separation monitoring when it ran
   bool has_gaze = false;
   Vector3 gaze_point = Vector3::Zero();

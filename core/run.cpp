@@ -98,9 +98,8 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
       const int closest = watch.closest;
       r.human_separation[k] = watch.pairs.distance[closest];
       if (ssm.enabled)  // Separation.protective under the row's qd
-        r.protective_distance[k] =
-            protective_distance(watch.rows.row(closest).dot(r.qd.row(k)), watch.human_speed[closest], ssm,
-                                watch.estimated);
+        r.protective_distance[k] = protective_distance(watch.rows.row(closest).dot(r.qd.row(k)),
+                                                       watch.human_speed[closest], ssm, watch.estimated);
       r.gaze_distance[k] = closest_gaze_point(p_ee, moved.eye, moved.gaze, gaze.model, gaze.half_angle).distance;
       r.view_angle[k] = view_angle(p_ee, moved.eye, moved.gaze);
     }

@@ -1,12 +1,13 @@
 // A whole offline run (solver/runner.py's run, docs/scenarios.md's result): every period of the
 // follower, and the metrics of runner.measure at each: the first end effector's position, the
 // manipulability, the gaze distance, the obstacle distance, the separation from the person, the
-// protective distance and the view angle. solver/compiled.py says when the core runs a whole run; the rows come back as arrays.
+// protective distance and the view angle. solver/compiled.py says when the core runs a whole run; the rows come back as
+// arrays.
 #pragma once
 
-#include "follower.hpp"
-
 #include <vector>
+
+#include "follower.hpp"
 
 namespace cobot {
 

@@ -30,8 +30,8 @@ Trajectory::Trajectory(std::vector<Segment> segments) : segments_(std::move(segm
 
 void Trajectory::sample(double t, Pose& pose) const {
   // np.searchsorted(ends, t, side="right"), capped at the last segment
-  const auto index = std::min<size_t>(std::upper_bound(ends_.begin(), ends_.end(), t) - ends_.begin(),
-                                      segments_.size() - 1);
+  const auto index =
+      std::min<size_t>(std::upper_bound(ends_.begin(), ends_.end(), t) - ends_.begin(), segments_.size() - 1);
   const double begin = ends_[index] - segments_[index].duration();
   segments_[index].sample(t - begin, pose);
 }

@@ -6,9 +6,9 @@
 // trajectory_from_spec) and hands over each segment's start, goal and duration.
 #pragma once
 
-#include "common.hpp"
-
 #include <vector>
+
+#include "common.hpp"
 
 namespace cobot {
 

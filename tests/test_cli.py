@@ -181,3 +181,21 @@ def test_bench_json_folders_are_made_and_a_bad_path_refused_before_timing(tmp_pa
     path = tmp_path / "new" / "bench.json"
     assert main(["bench", "--json", str(path), "--repeat", "1"]) == 0
     assert timed == [path] and path.read_text() == "{}"
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["-m", "solver"],
+        ["-m", "solver", "run"],
+        ["-m", "solver", "bench"],
+        ["-m", "solver", "tune"],
+        ["-m", "app"],
+        ["-m", "app.tracker"],
+    ],
+)
+def test_every_command_s_help_exits_0(command):
+    """The first thing a new user types."""
+    done = subprocess.run([sys.executable, *command, "--help"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "usage:" in done.stdout

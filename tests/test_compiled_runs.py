@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from solver import compiled, runner, scenario
+from solver import compiled, offline_person, runner, scenario
 from solver.controller import Controller
 from solver.robots import BUILT_IN, load_robot
 from solver.trajectory import Segment, Trajectory, trajectory_from_spec
@@ -87,7 +87,8 @@ def test_a_trajectory_the_core_cannot_follow_is_refused():
 def both_paths(data: dict) -> tuple[dict, dict]:
     """The result of ``data`` from the Python loop with the Python period, and from the default
     controller; checks that the latter was compiled as a whole (no period runs through
-    Controller.step then)."""
+    Controller.step then), or, for a person seen through a sensor or recorded (whose body changes
+    shape between periods), that it looped over compiled periods."""
     make = lambda *args, **kwargs: Controller(*args, backend="python", **kwargs)  # noqa: E731
     with mock.patch.object(runner, "Controller", make):
         python = runner.run(scenario.validate(copy.deepcopy(data)))
@@ -97,9 +98,11 @@ def both_paths(data: dict) -> tuple[dict, dict]:
         ) as run,
         mock.patch.object(Controller, "step", autospec=True, side_effect=Controller.step) as step,
     ):
-        core = runner.run(scenario.validate(copy.deepcopy(data)))
-    assert run.call_count == 1, "the compiled run did not run"
-    assert step.call_count == 0
+        loaded = scenario.validate(copy.deepcopy(data))
+        core = runner.run(loaded)
+    whole = not offline_person.sensed(loaded)
+    assert run.call_count == whole, "the compiled run did not run" if whole else "a sensed person's run ran whole"
+    assert (step.call_count == 0) == whole
     return python, core
 
 

@@ -60,25 +60,25 @@ def test_a_recorded_person_through_the_sensor_gives_no_fallback(name):
     assert np.corrcoef(estimated, true)[0, 1] > 0.5  # ... and the estimate follows it
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "s7-recorded-walk",
-        pytest.param(
-            "s8-reach",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="the estimate reads the punch's 7 m/s wrist late (50 ms latency and the filter's lag): "
-                "at t = 1.77 s S is 5 mm short of S_p while the arm still moves toward the person at 6 cm/s",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("name", ["s7-recorded-walk", "s8-reach"])
 def test_a_recorded_person_through_the_sensor_keeps_the_protective_distance(name):
     loaded = scenario.read(name)
     result = runner.run(loaded)
     periods, approaching = check_against_the_true_person(loaded, result)
     assert approaching > periods // 20, "the arm hardly moved toward the person: the check checked little"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the estimate reads the punch's 7.6 m/s wrist late (50 ms latency and the filter's lag): "
+    "at t = 1.77 s S is 5 mm short of S_p while the arm still moves toward the person at 6 cm/s",
+)
+def test_the_full_speed_punch_keeps_the_protective_distance():
+    """s8's reach at the clip's own speed: where the estimate stops keeping up."""
+    data = copy.deepcopy(scenario.read("s8-reach").data)
+    data["human"]["recording"]["rate"] = 1.0
+    loaded = scenario.validate(data)
+    check_against_the_true_person(loaded, runner.run(loaded))
 
 
 def test_the_reach_is_met_by_a_protective_stop_that_resumes_by_itself():

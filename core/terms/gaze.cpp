@@ -2,9 +2,7 @@
 
 namespace cobot {
 
-bool Gaze::active(const Period& period) const {
-  return values.beta > 0 && period.human != nullptr && period.secondary;
-}
+bool Gaze::active(const Period& period) const { return values.beta > 0 && period.human != nullptr && period.secondary; }
 
 void Gaze::reserve(const Period& period, Layout& layout) const {
   if (active(period)) layout.add(Column::gaze, 1);
@@ -18,9 +16,8 @@ Rows Gaze::prepare(TermContext&, const Period& period) {
 bool Gaze::block(TermContext& context, const Period& period, QpBlock& block) {
   if (!active(period)) return true;
   const KinematicState& state = context.state;
-  const GazePoint gaze =
-      closest_gaze_point(state.ee_position.col(0), period.human->eye, period.human->gaze, values.model,
-                                                  values.half_angle);
+  const GazePoint gaze = closest_gaze_point(state.ee_position.col(0), period.human->eye, period.human->gaze,
+                                            values.model, values.half_angle);
   block.info.has_gaze = true;
   block.info.gaze_point = gaze.point;
   block.info.gaze_distance = gaze.distance;

@@ -18,8 +18,7 @@ void velocity_box(const Vector& q, const Vector& q_min, const Vector& q_max, con
 
 void JointLimits::bounds(const KinematicState& state, const RobotDescription& robot, double dt,
                          const Vector& previous_qd, Vector& lower, Vector& upper) const {
-  velocity_box(state.q, robot.q_min, robot.q_max, robot.v_max, values.rho_i, values.rho_s, values.xi, dt, lower,
-               upper);
+  velocity_box(state.q, robot.q_min, robot.q_max, robot.v_max, values.rho_i, values.rho_s, values.xi, dt, lower, upper);
   for (Eigen::Index j = 0; j < lower.size(); ++j) {
     const double step = robot.a_max[j] * dt, low = lower[j], high = upper[j];
     lower[j] = np_clip(previous_qd[j] - step, low, high);

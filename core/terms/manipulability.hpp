@@ -2,9 +2,9 @@
 // as solver/terms/manipulability.py.
 #pragma once
 
-#include "gaze.hpp"
-
 #include <Eigen/Eigenvalues>
+
+#include "gaze.hpp"
 
 namespace cobot {
 

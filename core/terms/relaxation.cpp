@@ -8,9 +8,9 @@ namespace {
 
 constexpr double kApproachGain = 10.0;  // ξ_e [1/s]: the deviation nears its envelope no faster than ξ_e·(room left)
 // The hand speed and acceleration the return to the path may ask of the arm, per row.
-constexpr double kReturnSpeed = 0.5;         // [m/s, rad/s]
-constexpr double kReturnAcceleration = 0.5;  // [m/s², rad/s²]
-constexpr double kQuinticPeakRate = 15.0 / 8;  // max σ'(x)
+constexpr double kReturnSpeed = 0.5;                       // [m/s, rad/s]
+constexpr double kReturnAcceleration = 0.5;                // [m/s², rad/s²]
+constexpr double kQuinticPeakRate = 15.0 / 8;              // max σ'(x)
 const double kQuinticPeakCurvature = 10 / std::sqrt(3.0);  // max |σ''(x)|
 constexpr double kReturnOrder = 3;  // in the closing ramp the deviation shrinks no faster than (time left)³
 
@@ -66,7 +66,7 @@ bool Relaxation::reachable(const KinematicState& state, const Period& period) {
   for (Eigen::Index j = 0; j < qd_.size(); ++j) qd_[j] = np_min(np_max((*period.qd_previous)[j], lower[j]), upper[j]);
   rhs_ = r_dot_ - wanted_;
   rhs_.noalias() -= J * qd_;
-  if (!J.allFinite()) return false;  // numpy's lstsq raises: the SVD does not converge
+  if (!J.allFinite()) return false;      // numpy's lstsq raises: the SVD does not converge
   least_squares_.solve(J, rhs_, step_);  // the least-squares step of smallest norm
   bool moving = false;
   double fraction = 0.0;

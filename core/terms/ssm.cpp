@@ -5,14 +5,12 @@
 
 namespace cobot {
 
-double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values,
-                     double estimated) {
+double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values, double estimated) {
   // The positive root of v²/(2a) + v·(T_r + v_h/a) + (v_h·T_r + C + Z − d) = 0, as 2·margin /
   // (b + √(b² + 2·margin/a)): without cancellation.
   const double t_r = values.reaction_time, a = values.deceleration;
   const double b = t_r + human_speed / a;
-  const double margin =
-      distance - human_speed * t_r - values.intrusion - values.uncertainty - estimated;  // d − S_p(0)
+  const double margin = distance - human_speed * t_r - values.intrusion - values.uncertainty - estimated;  // d − S_p(0)
   return margin > 0 ? 2 * margin / (b + std::sqrt(b * b + 2 * np_max(margin, 0.0) / a)) : 0.0;
 }
 
@@ -45,7 +43,8 @@ const Separation* SpeedSeparation::monitor(const KinematicState& state, const Ro
 const Separation& SpeedSeparation::separation(const KinematicState& state, const Robot& robot, const Human& human) {
   parts_.count = 0;
   for (int k = 0; k < human.parts; ++k)
-    parts_.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k], Vector3::Zero(), Vector3::Zero());
+    parts_.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k], Vector3::Zero(),
+                       Vector3::Zero());
   Separation& s = separation_;
   capsule_pairs(state.capsule_a, state.capsule_b, robot.description().capsule_radii, parts_,
                 std::numeric_limits<double>::infinity(), s.pairs);

@@ -37,10 +37,10 @@ double protective_distance(double v_r, double v_h, const SpeedSeparationParamete
 // (robot capsule, body part) pair, ``pairs.obstacle`` indexing the person's parts.
 struct Separation {
   Pairs pairs;
-  Vector human_speed;  // (P,) v_h per pair [m/s]
-  Vector allowed;      // (P,) v_max(d) per pair [m/s]
-  Matrix rows;         // (P, n) nᵀ J_p(q, p_robot) per pair
-  int closest = 0;     // the pair with the smallest distance
+  Vector human_speed;      // (P,) v_h per pair [m/s]
+  Vector allowed;          // (P,) v_max(d) per pair [m/s]
+  Matrix rows;             // (P, n) nᵀ J_p(q, p_robot) per pair
+  int closest = 0;         // the pair with the smallest distance
   double estimated = 0.0;  // the person's position uncertainty added to Z [m]
 
   // min over pairs of d − S_p(v_r = 0) [m]: ≤ 0 while the person is inside the keep-out
@@ -51,9 +51,9 @@ struct Separation {
 // S ≥ S_p(v_r) between the robot and the person, by the task's time scale and one row per close pair.
 class SpeedSeparation : public Term {
  public:
-  static constexpr double kHeadroom = 0.9;     // the task's own approach speed stays within this fraction of v_max
-  static constexpr double kSpeedFloor = 0.1;   // [m/s] the scale divides by no approach speed below this
-  static constexpr double kResumeTime = 0.5;   // [s] the scale rises from 0 to 1 in no less than this
+  static constexpr double kHeadroom = 0.9;    // the task's own approach speed stays within this fraction of v_max
+  static constexpr double kSpeedFloor = 0.1;  // [m/s] the scale divides by no approach speed below this
+  static constexpr double kResumeTime = 0.5;  // [s] the scale rises from 0 to 1 in no less than this
 
   explicit SpeedSeparation(const Robot& robot);
 
@@ -74,7 +74,7 @@ class SpeedSeparation : public Term {
 
  private:
   Separation separation_;
-  Obstacles parts_;  // the person's parts, still
+  Obstacles parts_;       // the person's parts, still
   Eigen::VectorXi keep_;  // the pairs whose v_max the robot could exceed within the period's box
   int kept_ = 0;
   Vector r_dot_, held_, task_, speeds_;

@@ -13,7 +13,7 @@ namespace cobot {
 struct Human {
   static constexpr int kMaxParts = 9;  // the body's parts (solver/person.py's PARTS)
 
-  Vector3 eye = Vector3::Zero();   // G1 [m]
+  Vector3 eye = Vector3::Zero();    // G1 [m]
   Vector3 gaze = Vector3::UnitX();  // G2 − G1
   // The figure the robot keeps clear of, where it is now (Human.figure().capsules()): each
   // part's segment ends and radius [m]; the head's two ends coincide.
@@ -51,20 +51,20 @@ struct Separation;
 // What a term needs to know about the current period besides the kinematics
 // (solver/terms/base.py's Period); the arrays live in the controller's workspace.
 struct Period {
-  double t = 0.0;         // time since the start of the current trajectory [s]
-  double dt = 0.01;       // control period T [s]
-  double duration = 0.0;  // T_f [s]
-  const Matrix3x* target_positions = nullptr;  // (3, E) r(t + T) of every end effector
-  const Matrix3x* target_rotations = nullptr;  // (3, 3E)
+  double t = 0.0;                                 // time since the start of the current trajectory [s]
+  double dt = 0.01;                               // control period T [s]
+  double duration = 0.0;                          // T_f [s]
+  const Matrix3x* target_positions = nullptr;     // (3, E) r(t + T) of every end effector
+  const Matrix3x* target_rotations = nullptr;     // (3, 3E)
   const Matrix3x* reference_positions = nullptr;  // r(t) of every end effector, or none when unknown
   const Matrix3x* reference_rotations = nullptr;
   const Obstacles* obstacles = nullptr;
   const Human* human = nullptr;  // none when null
   double q_weight = 1.0;
-  bool force_relaxation = false;  // set by the fallback ladder
-  bool secondary = true;          // false when the fallback ladder has dropped the secondary objectives
-  double task_scale = 1.0;        // factor on ṙ
-  const Vector* qd_lower = nullptr;     // the period's box on qd, set by the controller
+  bool force_relaxation = false;     // set by the fallback ladder
+  bool secondary = true;             // false when the fallback ladder has dropped the secondary objectives
+  double task_scale = 1.0;           // factor on ṙ
+  const Vector* qd_lower = nullptr;  // the period's box on qd, set by the controller
   const Vector* qd_upper = nullptr;
   const Vector* qd_previous = nullptr;  // the previous period's command [rad/s]
   // The robot and the person for speed and separation monitoring (terms/ssm.hpp), set by the
