@@ -17,6 +17,8 @@ from PIL import Image
 from app.person import standing_body
 from tests.app_server import AppProcess
 
+pytestmark = pytest.mark.slow
+
 CHROMIUM = os.environ.get("COBOT_CHROMIUM", "/usr/bin/chromium")
 ARGS = [
     "--headless",

@@ -21,6 +21,8 @@ from schemathesis import GenerationMode
 from tests.app_server import AppProcess
 from tests.conftest import loop_rates, shipped
 
+pytestmark = pytest.mark.slow
+
 EXAMPLES = 30  # per operation and per mode; ~13 operations
 RUN_PERIODS = 50  # POST /api/run: the longest offline run the fuzzed server takes
 COUNTS: dict[str, int] = {}  # requests sent per mode, operation and status, for the report

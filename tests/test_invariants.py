@@ -9,6 +9,8 @@ from solver import runner, scenario
 from solver.robots import load_robot
 from tests.conftest import Q_HOME
 
+pytestmark = pytest.mark.slow
+
 # the statuses that are not fallbacks
 NORMAL_STATUSES = ("ok", "singularity_slowdown", "singularity_stop", "ssm_slowdown", "protective_stop")
 

@@ -21,6 +21,8 @@ from app.load import STREAM_CLIENTS, WRITERS, Load, paced
 from app.person import standing_body
 from tests.app_server import AppProcess
 
+pytestmark = pytest.mark.slow
+
 DURATION = float(os.environ.get("COBOT_LOAD_SECONDS", "30"))  # [s]; longer for a soak
 MIN_LOOP_HZ = 95.0
 MAX_RSS_GROWTH_MB = 30.0

@@ -9,6 +9,8 @@ from solver import scenario
 from solver.controller import Controller
 from tests.conftest import run, shipped
 
+pytestmark = pytest.mark.slow
+
 
 def mean_m(result):
     return result["summary"]["mean_manipulability_normalized"]

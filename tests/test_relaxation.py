@@ -11,6 +11,8 @@ from solver import scenario
 from solver.controller import FALLBACK_STATUSES
 from solver.runner import run
 
+pytestmark = pytest.mark.slow
+
 S4 = scenario.read("s4-gaze").data
 
 

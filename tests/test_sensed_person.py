@@ -17,6 +17,8 @@ from solver.controller import FALLBACK_STATUSES
 from solver.offline_person import OfflinePerson
 from solver.person import PARTS
 
+pytestmark = pytest.mark.slow
+
 
 def true_capsules(person: OfflinePerson, t: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
     body = person.true(t).figure()

@@ -20,6 +20,8 @@ from solver.terms import Human, Period
 from solver.terms.ssm import allowed_speed, protective_distance
 from tests.conftest import Q_HOME, shipped
 
+pytestmark = pytest.mark.slow
+
 SSM = {"reaction_time": 0.1, "deceleration": 2.0, "intrusion": 0.0, "uncertainty": 0.05, "human_speed": 1.6}
 
 
