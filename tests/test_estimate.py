@@ -10,18 +10,8 @@ from solver.errors import ScenarioError
 from solver.estimate import PERSON_ACCELERATION, REASONS, PersonEstimate
 from solver.person import JOINTS
 from solver.sensor import Sensor
+from tests.test_person import BODY
 
-BODY = {
-    "head": [1.05, -0.6, 0.62],
-    "neck": [1.05, -0.6, 0.45],
-    "pelvis": [1.05, -0.6, -0.05],
-    "shoulder_left": [1.05, -0.4, 0.4],
-    "elbow_left": [1.0, -0.35, 0.12],
-    "wrist_left": [0.8, -0.35, 0.05],
-    "shoulder_right": [1.05, -0.8, 0.4],
-    "elbow_right": [1.05, -0.85, 0.12],
-    "wrist_right": [1.05, -0.85, -0.12],
-}
 START = {name: np.array(p) for name, p in BODY.items()}
 RATE = 30.0
 SEEDS = range(10)
