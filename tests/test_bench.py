@@ -10,6 +10,7 @@ import pytest
 
 from solver import bench
 
+pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -86,7 +87,6 @@ def test_bench_reports_every_measurement_finite_and_positive(tmp_path, hide_pink
 FAKE_PEER = """
 import json, sys
 
-pytestmark = pytest.mark.slow
 spec = json.load(sys.stdin)
 assert spec["joints"] == [f"right_{j}" for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")], spec["joints"]
 assert spec["q0"] == [0.3, -0.4, -0.8, 1.2, 0.5, 1.0, 0.0] and spec["dt"] == 0.01 and spec["frame"] == "right_gripper"
