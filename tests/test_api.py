@@ -23,9 +23,20 @@ from tests.conftest import loop_rates
 OBSTACLE = {"shape": "sphere", "center": [0.6, -0.5, 0.3], "radius": 0.05}
 
 
+def wait_for(condition, timeout: float = 10.0) -> bool:
+    """Polls ``condition`` until it holds (True) or ``timeout`` [s] passes (False): a period may
+    be late on a busy machine, so no test reads the state after a fixed sleep."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def test_health_and_state(client):
     first = client.get("/api/health").json()
-    time.sleep(0.2)
+    assert wait_for(lambda: client.get("/api/health").json()["periods"] > first["periods"])
     health = client.get("/api/health").json()
     assert health["status"] == "ok" and health["uptime_s"] > first["uptime_s"] > 0
     assert health["periods"] > first["periods"] and health["loop_hz"] > 0  # it runs; its rate under load: test_load.py
@@ -33,16 +44,15 @@ def test_health_and_state(client):
     for key in ("t", "q", "qd", "ee", "reference", "metrics", "solve_time_us", "status", "running"):
         assert key in state
     assert len(state["q"]) == 7 and state["running"] is True
-    time.sleep(0.05)
-    later = client.get("/api/state").json()
-    assert later["t"] > state["t"]  # simulated time advances in real time
+    assert wait_for(lambda: client.get("/api/state").json()["t"] > state["t"])  # simulated time advances
 
 
 def test_health_counts_the_fallback_periods(monkeypatch):
     """``fallback_periods``: each period a forced solver failure lasts counts once; normal play counts none."""
     monkeypatch.setenv("COBOT_BACKEND", "python")  # the failure is forced into the Python path's solver
     session = Session(scenario.read("s1-vertical"))
-    transport = httpx.ASGITransport(create_api(session, ControlLoop(session)))
+    loop = ControlLoop(session)  # not started: the test steps the session and gives the loop its ticks
+    transport = httpx.ASGITransport(create_api(session, loop))
 
     def health() -> dict:
         async def get() -> dict:
@@ -53,9 +63,18 @@ def test_health_counts_the_fallback_periods(monkeypatch):
 
     for _ in range(150):  # normal play
         session.tick()
+    # 200 period starts on the loop's clock, the last 0.5 s ago, each k-th late by k % 7 · 0.1 ms
+    dt, late = session.dt, (np.arange(200) % 7) * 1e-4
+    starts = time.perf_counter() - 0.5 - dt * np.arange(200)[::-1] + late
+    loop._ticks.extend(starts)
     normal = health()
     assert normal["fallback_periods"] == 0
-    assert {"loop_hz", "jitter_p99_ms", "overruns", "periods", "uptime_s"} <= normal.keys()
+    assert {"loop_hz", "overruns", "periods", "uptime_s"} <= normal.keys()
+    jitter = np.abs(np.diff(late)) * 1e3  # |period − dt| [ms]: 0.1 ms six times in seven, 0.6 ms once
+    assert normal["jitter_p50_ms"] == pytest.approx(np.median(jitter), abs=1e-6) == 0.1  # [ms], to 1 ns
+    assert normal["jitter_p99_ms"] == pytest.approx(np.percentile(jitter, 99), abs=1e-6)
+    assert normal["jitter_max_ms"] == pytest.approx(0.6, abs=1e-6)
+    assert 0 < normal["jitter_p50_ms"] < normal["jitter_p99_ms"] <= normal["jitter_max_ms"]
     monkeypatch.setattr(QpSolver, "solve", lambda self, problem: None)  # every rung of the ladder fails
     for _ in range(7):
         session.tick()

@@ -174,8 +174,15 @@ def test_the_persons_runs_with_monitoring_or_a_walk_give_the_same_result(name):
     person, speed and separation monitoring on (S, S_p and the speed scale among the metrics)."""
     python, core = both_paths(PERSON_RUNS[name])
     assert_same_result(python, core)
-    if scenario.validate(copy.deepcopy(PERSON_RUNS[name])).data["ssm"]["enabled"]:
-        assert python["summary"]["ssm_periods"] > 0 and any(v is not None for v in core["protective_distance"])
+    data = scenario.validate(copy.deepcopy(PERSON_RUNS[name])).data
+    protective = numbers(core["protective_distance"])
+    if data["ssm"]["enabled"]:  # the core monitored every period: S_p measured [m], and it slowed the arm
+        assert np.all(np.isfinite(protective)) and np.all(protective > 0), protective
+        assert core["summary"]["ssm_periods"] > 0 and np.nanmin(numbers(core["speed_scale"])) < 1
+    else:
+        assert np.all(np.isnan(protective))  # nothing monitored, nothing reported
+    if data["human"].get("motion"):  # the person the core measured walked: S changed on the way
+        assert np.ptp(numbers(core["human_separation"])) > 0.05
 
 
 def test_a_run_the_core_cannot_make_is_refused_naming_the_input():

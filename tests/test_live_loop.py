@@ -136,25 +136,52 @@ def test_goal_mode_loop_mode_once_and_a_reset_run_as_in_the_python_loop(monkeypa
     both(50)
 
 
+class RecordedLiveLoop:
+    """The core's live loop, keeping every row it hands over (``(t, q, qd)`` of each period it ran)."""
+
+    def __init__(self, core, periods: list, n: int):
+        self._core, self._periods, self._n = core, periods, n
+
+    def take_rows(self):
+        taken = self._core.take_rows()
+        row = compiled.LiveRow
+        for values in taken[0]:
+            self._periods.append(("compiled", values[row.t], values[row.q(self._n)], values[row.qd(self._n)]))
+        return taken
+
+    def __getattr__(self, name):
+        return getattr(self._core, name)
+
+
 def test_a_session_the_core_does_not_cover_runs_in_python_and_comes_back(monkeypatch):
     """A session the core stops covering (as a term without a compiled counterpart would make it):
-    the Python loop runs it; covered again, the compiled one; the arm never jumps on the way."""
+    the Python loop runs it; covered again, the compiled one. Every period of either loop, the
+    hand-overs' among them, follows the last one: qd within a_max·dt of its qd, q moved by dt·qd."""
     declined = threading.Event()
     covers = compiled.CompiledPeriod.covers_live
     monkeypatch.setattr(compiled.CompiledPeriod, "covers_live", lambda *args: not declined.is_set() and covers(*args))
     session = Session(scenario.read("s4-gaze"))
+    periods: list[tuple[str, float, np.ndarray, np.ndarray]] = []  # loop, t, q, qd after each period
+    live_loop = compiled.live_loop
+    monkeypatch.setattr(compiled, "live_loop", lambda *args: RecordedLiveLoop(live_loop(*args), periods, robot.nv))
+    tick, robot = session.tick, session.robot
+
+    def python_tick() -> None:
+        with session.lock:
+            t = session.sim_time
+            tick()
+            if session.sim_time != t:
+                periods.append(("python", session.sim_time, session.q.copy(), session.last.qd.copy()))
+
+    session.tick = python_tick
     loop = LiveLoop(session)
     loop.start()
     try:
         assert loop.stats()["loop"] == "compiled"
         assert wait_for(lambda: session.state()["t"] > 0.2)
-        before = np.array(session.state()["q"])
         declined.set()
         loop.changed.set()
         assert wait_for(lambda: loop.stats()["loop"] == "python")
-        after = np.array(session.state()["q"])
-        limit = session.robot.v_max * (session.state()["t"] + 1.0)  # no faster than the joints move
-        assert np.all(np.abs(after - before) <= limit)
         t = session.state()["t"]
         assert wait_for(lambda: session.state()["t"] > t + 0.2)  # Python steps it on
         declined.clear()
@@ -162,9 +189,66 @@ def test_a_session_the_core_does_not_cover_runs_in_python_and_comes_back(monkeyp
         assert wait_for(lambda: loop.stats()["loop"] == "compiled")
         t = session.state()["t"]
         assert wait_for(lambda: session.state()["t"] > t + 0.2)
-        assert session.faults == 0
     finally:
         loop.stop()
+    assert session.faults == 0
+    loops = [p[0] for p in periods]
+    handovers = [k for k in range(1, len(periods)) if loops[k] != loops[k - 1]]
+    assert [loops[k] for k in handovers] == ["python", "compiled"], handovers  # there and back, once each
+    t = np.array([p[1] for p in periods])
+    np.testing.assert_allclose(np.diff(t), session.dt, rtol=0, atol=1e-9)  # every period, once, in order
+    q, qd = np.array([p[2] for p in periods]), np.array([p[3] for p in periods])
+    step = robot.a_max * session.dt  # the acceleration box of a period (docs/method.md §3)
+    for k in range(1, len(periods)):
+        where = f"period {k} ({loops[k - 1]} → {loops[k]}, t={t[k]:.2f} s)"
+        assert np.all(np.abs(qd[k] - qd[k - 1]) <= step + 1e-9), (where, qd[k] - qd[k - 1])
+        np.testing.assert_allclose(q[k] - q[k - 1], session.dt * qd[k], rtol=0, atol=1e-9, err_msg=where)
+    assert np.all(np.abs(q[0] - session.scenario.q0) <= np.abs(qd[0]) * session.dt + 1e-9)  # from q0
+
+
+class TimedLiveLoop:
+    """The core's live loop, keeping the period starts each ``timings(n)`` with ``n > 0`` returned."""
+
+    def __init__(self, core, starts: list):
+        self._core, self._starts = core, starts
+
+    def timings(self, n: int):
+        taken = self._core.timings(n)
+        if n > 0:
+            self._starts.append(np.array(taken[0]))
+        return taken
+
+    def __getattr__(self, name):
+        return getattr(self._core, name)
+
+
+def test_the_jitter_the_loop_reports_is_that_of_its_period_starts(monkeypatch):
+    """``stats()``'s jitter figures, computed again here from the core's own period starts (the
+    ones that call read): the median, 99th percentile and largest ``|period − dt|``, and the rate."""
+    read: list[np.ndarray] = []
+    live_loop = compiled.live_loop
+    monkeypatch.setattr(compiled, "live_loop", lambda *args: TimedLiveLoop(live_loop(*args), read))
+    session = Session(scenario.read("s4-gaze"))
+    loop = LiveLoop(session)
+    loop.start()
+    try:
+        assert wait_for(lambda: loop.stats()["periods"] > 150)  # beyond a second of periods
+        read.clear()
+        stats = loop.stats(window=60)  # the loop has run less than that: every start is in the window
+    finally:
+        loop.stop()
+    assert stats["loop"] == "compiled"
+    (starts,) = read
+    assert len(starts) > 150 and np.all(np.diff(starts) > 0)
+    jitter = np.sort(np.abs(np.diff(starts) - session.dt)) * 1e3  # [ms]
+    p50 = 0.5 * (jitter[(len(jitter) - 1) // 2] + jitter[len(jitter) // 2])
+    assert stats["jitter_p50_ms"] == pytest.approx(p50, rel=1e-9, abs=1e-12)
+    assert stats["jitter_max_ms"] == pytest.approx(jitter[-1], rel=1e-9, abs=1e-12)
+    rank = 0.99 * (len(jitter) - 1)  # the 99th percentile, between its two neighbours
+    assert jitter[int(np.floor(rank))] <= stats["jitter_p99_ms"] <= jitter[int(np.ceil(rank))]
+    assert 0 < stats["jitter_p50_ms"] <= stats["jitter_p99_ms"] <= stats["jitter_max_ms"]
+    assert stats["loop_hz"] == pytest.approx(1.0 / session.dt, abs=0.1 / session.dt)  # starts of the last second
+    assert stats["loop_hz"] <= np.sum(starts > starts[-1] - 1.0)
 
 
 def test_a_thread_that_holds_the_gil_does_not_delay_the_compiled_loop():
@@ -219,8 +303,10 @@ def test_the_app_runs_its_loop_at_1_khz(app_1khz):
     rate = (last["periods"] - first["periods"]) / (last["uptime_s"] - first["uptime_s"])  # the loop's own count
     assert rate >= 900, rate  # 1 kHz less what this VM's stalls drop (the README's live-loop table)
     assert t1 - t0 == pytest.approx((last["periods"] - first["periods"]) * 1e-3, abs=0.1)  # 1 ms a period
-    for key in ("jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms", "missed_periods", "overruns", "uptime_s"):
+    for key in ("missed_periods", "overruns", "uptime_s"):
         assert key in last
+    # a real clock's periods are never all exactly 1 ms: their jitter is measured, in order
+    assert 0 < last["jitter_p50_ms"] <= last["jitter_p99_ms"] <= last["jitter_max_ms"]
 
 
 @pytest.mark.parametrize("rate", ["5", "1001", "0", "nan"])

@@ -29,6 +29,17 @@ BODY = person.standing_body({"eye": EYE, "gaze": GAZE})
 HUMAN = {"eye": EYE, "gaze": GAZE, "body": BODY}
 
 
+def wait_for(condition, timeout: float = 10.0) -> bool:
+    """Polls ``condition`` until it holds (True) or ``timeout`` [s] passes (False): a period may
+    be late on a busy machine, so no test reads the state after a fixed sleep."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def recording(session: Session) -> list:
     """The Periods the session's controller is given, from now on."""
     periods = []
@@ -45,6 +56,21 @@ def shifted(human: dict, offset) -> dict:
 # -- PUT /api/human with a body ---------------------------------------------------------------
 
 
+def loop_separations(client, since: float) -> float:
+    """The separation S [m] the live loop's own periods after ``since`` [s] measured (the history
+    holds the rows the loop reports): the median of the last ten of twenty, the scene written
+    to the loop by then."""
+
+    def rows() -> list[float | None]:
+        history = client.get("/api/history", params={"seconds": 1}).json()
+        return [d for t, d in zip(history["t"], history["separation"], strict=True) if t > since]
+
+    assert wait_for(lambda: len(rows()) >= 20)
+    separations = rows()[-10:]
+    assert None not in separations, separations  # every period had the person
+    return float(np.median(separations))
+
+
 def test_a_body_put_shows_in_get_and_in_the_period(client):
     radii = {"torso": 0.2, "forearm": 0.05}
     put = client.put("/api/human", json={**HUMAN, "radii": radii})
@@ -52,6 +78,11 @@ def test_a_body_put_shows_in_get_and_in_the_period(client):
     got = client.get("/api/human").json()
     assert got.pop("estimate")["positions"].keys() == BODY.keys()  # a body from the API feeds the estimate
     assert got == {**HUMAN, "radii": radii}
+    near = loop_separations(client, since=client.get("/api/state").json()["t"])
+    far_body = shifted(HUMAN, [0.5, -0.5, 0.0])  # the whole body half a metre further out, each way
+    assert client.put("/api/human", json={**far_body, "radii": radii}).status_code == 200
+    far = loop_separations(client, since=client.get("/api/state").json()["t"])
+    assert far > near + 0.3, (near, far)  # the loop's periods measure the arm to the body as put
     without = client.put("/api/human", json={"eye": EYE, "gaze": GAZE})  # a whole person: no body now
     assert without.json() == {"eye": EYE, "gaze": GAZE}
 
@@ -143,7 +174,7 @@ def test_a_stale_body_is_an_obstacle_for_the_controller_and_fresh_data_takes_it_
     session.set_human(EYE, GAZE, 0.05, BODY)
     session.tick()
     assert periods[-1].human is not None and periods[-1].obstacles == []
-    time.sleep(0.1)
+    assert wait_for(lambda: session.state()["human"]["stale"])  # 50 ms on the clock, however late
     session.tick()
     assert periods[-1].human is None  # the gaze term is off
     figure = Body.from_dict(BODY).capsules()
@@ -162,14 +193,41 @@ def test_a_stale_body_is_an_obstacle_for_the_controller_and_fresh_data_takes_it_
 
 
 def test_a_stale_body_is_measured_by_the_api(client):
-    client.post("/api/scenario", json={"name": "s1-vertical"})
+    client.post("/api/scenario", json={"name": "s1-vertical"})  # no obstacles of its own
     assert client.put("/api/human", json={**HUMAN, "timeout": 0.2}).status_code == 200
-    time.sleep(0.4)
+
+    def stale() -> bool:  # the flag turns with the clock, the metrics with the next period read
+        state = client.get("/api/state").json()
+        # the person is an obstacle now, not monitored; the arm is measured to the body
+        return (
+            state["human"]["stale"]
+            and state["metrics"]["separation"] is None
+            and (state["metrics"]["min_obstacle_distance"] is not None)
+        )
+
+    assert wait_for(stale)
     state = client.get("/api/state").json()
     assert state["human"]["stale"] and len(state["human"]["obstacles"]) == 9
-    assert state["metrics"]["separation"] is None  # the person is an obstacle now, not monitored
-    assert state["metrics"]["min_obstacle_distance"] is not None  # the arm is measured to the body
     assert client.get("/api/obstacles").json() == []  # not one of the user's obstacles
+    # The compiled loop's own periods keep their distance to it: the history holds the rows the
+    # loop reports (the state's metrics are measured again in Python from its q).
+    assert client.get("/api/health").json()["loop"] == "compiled"
+    since = state["t"]
+
+    def rows() -> list[float | None]:
+        history = client.get("/api/history", params={"seconds": 1}).json()
+        return [d for t, d in zip(history["t"], history["min_obstacle_distance"], strict=True) if t > since]
+
+    # The periods it ran before the next housekeeping wrote it the scene may not have the body;
+    # from then on, every period measures the arm to it.
+    assert wait_for(lambda: len([d for d in rows() if d is not None]) >= 10), rows()
+    distances = rows()
+    distances = distances[next(k for k, d in enumerate(distances) if d is not None) :]
+    assert None not in distances, distances
+    d_s = client.get("/api/params").json()["collision"]["d_s"]
+    assert min(distances) >= d_s - 1e-6
+    last = client.get("/api/state").json()
+    assert rows()[-1] == pytest.approx(last["metrics"]["min_obstacle_distance"], abs=0.02)  # that body's
     client.put("/api/human", json=HUMAN)
 
 
@@ -197,12 +255,12 @@ def test_ssm_parameters_are_in_get_and_patch_params(client):
 def test_the_state_reports_separation_protective_distance_speed_scale_and_view_angle(client):
     client.post("/api/scenario", json={"name": "s1-vertical"})
     client.put("/api/human", json=HUMAN)
-    time.sleep(0.1)
+    assert wait_for(lambda: client.get("/api/state").json()["metrics"]["separation"] is not None)
     off = client.get("/api/state").json()["metrics"]
     assert off["separation"] > 0 and off["protective_distance"] is None  # measured, not monitored
     assert 0 <= off["view_angle"] <= 180 and off["speed_scale"] == 1.0
     client.patch("/api/params", json={"ssm": {"enabled": True}})
-    time.sleep(0.1)
+    assert wait_for(lambda: client.get("/api/state").json()["metrics"]["protective_distance"] is not None)
     on = client.get("/api/state").json()["metrics"]
     assert on["separation"] > 0 and on["protective_distance"] >= 0.05  # at least Z
     assert 0 <= on["speed_scale"] <= 1

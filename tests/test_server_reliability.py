@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from app import api as api_module
@@ -43,7 +43,7 @@ def limited():
     process.stop()
 
 
-def until(condition, timeout: float = 2.0) -> bool:
+def until(condition, timeout: float = 10.0) -> bool:
     """Polls ``condition`` (a period may be late on a busy machine); True once it holds."""
     deadline = time.monotonic() + timeout
     while not condition():
@@ -68,7 +68,6 @@ def test_human_data_goes_stale_after_its_timeout_and_fresh_data_brings_it_back(c
     assert fresh["human"]["stale"] is False and fresh["human"]["timeout"] == 0.3
     assert fresh["metrics"]["min_obstacle_distance"] is None  # s1 has no obstacles
 
-    time.sleep(0.5)
     assert until(lambda: client.get("/api/state").json()["metrics"]["min_obstacle_distance"] is not None)
     stale = client.get("/api/state").json()
     assert stale["human"]["stale"] is True and stale["human"]["age_s"] > 0.3
@@ -80,6 +79,20 @@ def test_human_data_goes_stale_after_its_timeout_and_fresh_data_brings_it_back(c
     hand_to_sphere = np.linalg.norm(np.array(stale["ee"]["position"]) - eye) - RADII["head"]
     assert distance is not None and distance <= hand_to_sphere + 1e-6  # the arm is measured to the sphere
     assert client.get("/api/obstacles").json() == []  # it is not one of the user's obstacles
+    # The compiled loop's own periods (their rows are the history; the state's metrics are measured
+    # again in Python from its q) have the sphere in their scene.
+    assert client.get("/api/health").json()["loop"] == "compiled"
+
+    def loop_distances() -> list[float | None]:
+        history = client.get("/api/history", params={"seconds": 1}).json()
+        return [d for t, d in zip(history["t"], history["min_obstacle_distance"], strict=True) if t > stale["t"]]
+
+    # The periods it ran before the next housekeeping wrote it the scene may not have it; from then on, all do.
+    assert until(lambda: len([d for d in loop_distances() if d is not None]) >= 10), loop_distances()
+    measured = loop_distances()
+    first = next(k for k, d in enumerate(measured) if d is not None)
+    assert None not in measured[first:], measured
+    assert max(measured[first:]) <= hand_to_sphere + 0.05  # to the sphere, as the arm moved on a few periods
 
     again = client.put("/api/human", json={"eye": eye, "gaze": [0.0, 0.0, -1.0], "timeout": 0.3})
     assert again.status_code == 200
@@ -90,7 +103,7 @@ def test_human_data_goes_stale_after_its_timeout_and_fresh_data_brings_it_back(c
 
 def test_human_without_a_timeout_never_goes_stale(client):
     assert client.put("/api/human", json=HUMAN).json() == HUMAN  # no timeout key: as before
-    time.sleep(0.4)
+    assert until(lambda: client.get("/api/state").json()["human"]["age_s"] > 0.3)
     human = client.get("/api/state").json()["human"]
     assert human["stale"] is False and human["timeout"] is None and human["age_s"] > 0.3
 
@@ -118,7 +131,7 @@ def test_a_stale_human_turns_the_gaze_term_off_and_becomes_an_obstacle_in_the_pe
     assert periods[-1].human is not None and [o.id for o in periods[-1].obstacles] == []
     assert "gaze_point" in session.last.info  # the gaze term ran
     version = session.version
-    time.sleep(0.1)
+    assert until(lambda: session.state()["human"]["stale"])  # 50 ms on the clock, however late
     session.tick()
     assert periods[-1].human is None
     (sphere,) = periods[-1].obstacles  # without a body, the head sphere (tests/test_person_app.py: a body)
@@ -375,18 +388,41 @@ def test_origin_policy():
 # -- the token -----------------------------------------------------------------------------------
 
 
+def past_the_rate(method: str, url: str, body: dict, headers: dict) -> httpx.Response:
+    """The request's answer once the write rate lets it through (limited's 5 writes a second come
+    first, whatever the token), waiting as its Retry-After says."""
+    while (response := httpx.request(method, url, json=body, headers=headers)).status_code == 429:
+        time.sleep(int(response.headers["retry-after"]))
+    return response
+
+
 def test_the_token_is_compared_exactly(limited):
-    url = limited.url
+    url, authorized = limited.url, {"Authorization": f"Bearer {TOKEN}"}
+    params = httpx.get(f"{url}/api/params", headers=authorized).json()
     for header in (None, f"Bearer {TOKEN[:-1]}", f"Bearer {TOKEN}x", f"bearer {TOKEN}", TOKEN, f"Bearer  {TOKEN}"):
         headers = {"Authorization": header} if header else {}
         assert httpx.get(f"{url}/api/state", headers=headers).status_code == 401, header
-    assert httpx.get(f"{url}/api/state", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
+        for method, path, body in (
+            ("PATCH", "/api/params", {"q_weight": params["q_weight"] + 1.0}),
+            ("POST", "/api/obstacles", OBSTACLE),
+            ("PUT", "/api/human", HUMAN),
+            ("POST", "/api/control", {"action": "reset"}),
+        ):
+            write = past_the_rate(method, f"{url}{path}", body, headers)
+            assert write.status_code == 401, (header, method, path)
+    assert httpx.get(f"{url}/api/state", headers=authorized).status_code == 200
+    assert httpx.get(f"{url}/api/params", headers=authorized).json() == params
+    assert httpx.get(f"{url}/api/obstacles", headers=authorized).json() == []
+    assert httpx.get(f"{url}/api/human", headers=authorized).json().get("eye") != HUMAN["eye"]
     ws = f"ws://127.0.0.1:{limited.api_port}/api/stream"
     with connect(f"{ws}?token=wrong") as websocket, pytest.raises(ConnectionClosed) as closed:
         websocket.recv(timeout=5)
     assert closed.value.rcvd.code == 1008
     with connect(f"{ws}?token={TOKEN}") as websocket:
         assert "q" in json.loads(websocket.recv(timeout=5))
+    with pytest.raises(InvalidStatus) as refused:  # the tracker's websocket: refused at its handshake
+        connect(f"ws://127.0.0.1:{limited.api_port}/api/tracker?token=wrong", open_timeout=10)
+    assert refused.value.response.status_code == 403
 
 
 def test_the_token_comparison_is_constant_time(monkeypatch):

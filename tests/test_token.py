@@ -17,6 +17,7 @@ from websockets.sync.client import connect
 
 from app import viser_guard
 from app.api import TOKEN_COOKIE, TokenCheck
+from app.limits import WRITE_METHODS
 from app.origin import OriginPolicy
 from tests.app_server import AppProcess, free_port
 
@@ -271,3 +272,82 @@ def test_a_viser_that_cannot_be_guarded_is_stopped_and_refused(monkeypatch):
     with pytest.raises(RuntimeError, match="cannot be guarded"):
         viser_guard.start_viser("127.0.0.1", free_port(), TokenCheck("secret"), OriginPolicy())
     assert stopped
+
+
+# -- without the token: no write, on any route -----------------------------------------------------
+
+AUTHORIZED = {"Authorization": f"Bearer {TOKEN}"}
+BALL = {"id": "ball", "shape": "sphere", "center": [0.6, -0.5, 0.3], "radius": 0.05}
+WRITES = [  # every write route of the API, each with a body it would take with the token
+    ("PATCH", "/api/params", {"q_weight": 3.0}),
+    ("POST", "/api/obstacles", {"id": "intruder", "shape": "sphere", "center": [0.5, 0.0, 0.3], "radius": 0.05}),
+    ("PUT", "/api/obstacles/ball", {**BALL, "center": [0.7, -0.5, 0.3]}),
+    ("DELETE", "/api/obstacles/ball", None),
+    ("PUT", "/api/human", {"eye": [1.0, -0.5, 0.5], "gaze": [-1.0, 0.0, 0.0]}),
+    ("POST", "/api/control", {"action": "pause", "loop_mode": "once"}),
+    ("POST", "/api/scenario", {"name": "s4-gaze"}),
+    ("POST", "/api/run", {"name": "s1-vertical"}),
+    ("POST", "/api/tune", {"trials": 1}),
+]
+
+
+def what_writes_change(url: str) -> dict:
+    """Everything a write could change, read with the token (the person as given: its estimate moves on)."""
+    get = lambda path: httpx.get(f"{url}{path}", headers=AUTHORIZED, timeout=10).json()  # noqa: E731
+    state = get("/api/state")
+    human = {k: v for k, v in get("/api/human").items() if k != "estimate"}
+    kept = {k: state[k] for k in ("scenario", "robot", "running", "mode", "loop_mode", "faults")}
+    return {"params": get("/api/params"), "obstacles": get("/api/obstacles"), "human": human, **kept}
+
+
+def with_ball(url: str) -> None:
+    """The session playing with the obstacle ``ball`` alone, which PUT and DELETE address."""
+    for obstacle in httpx.get(f"{url}/api/obstacles", headers=AUTHORIZED, timeout=10).json():
+        httpx.delete(f"{url}/api/obstacles/{obstacle['id']}", headers=AUTHORIZED, timeout=10)
+    assert httpx.post(f"{url}/api/obstacles", json=BALL, headers=AUTHORIZED, timeout=10).status_code == 201
+    assert httpx.post(f"{url}/api/control", json={"action": "play"}, headers=AUTHORIZED, timeout=10).status_code == 200
+
+
+@pytest.mark.parametrize("headers", WRONG, ids=["none", "bearer+x", "no-scheme", "cookie-wrong", "cookie+x"])
+def test_every_write_without_the_token_gets_401_and_changes_nothing(guarded, headers):
+    with_ball(guarded.url)
+    before = what_writes_change(guarded.url)
+    assert before["running"] and [o["id"] for o in before["obstacles"]] == ["ball"]
+    for method, path, body in WRITES:
+        response = httpx.request(method, f"{guarded.url}{path}", json=body, headers=headers, timeout=30)
+        assert response.status_code == 401, (method, path, response.status_code, response.text[:200])
+        assert TOKEN not in response.text
+    assert what_writes_change(guarded.url) == before
+
+
+def test_each_write_route_is_one_the_api_serves_with_the_token(guarded):
+    """WRITES names real routes: the same requests with the token get past the check (not 401, 404 or 405)."""
+    schema = httpx.get(f"{guarded.url}/openapi.json", headers=AUTHORIZED, timeout=10).json()
+    served = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops if m.upper() in WRITE_METHODS}
+    named = {(m, "/api/obstacles/{obstacle_id}" if p == "/api/obstacles/ball" else p) for m, p, _ in WRITES}
+    assert named == served  # a write route added later is added here too
+    with_ball(guarded.url)
+    for method, path, body in WRITES[:-2]:  # not a run or a study: they take long and change nothing
+        response = httpx.request(method, f"{guarded.url}{path}", json=body, headers=AUTHORIZED, timeout=30)
+        assert response.status_code < 300, (method, path, response.status_code, response.text[:200])
+    httpx.post(f"{guarded.url}/api/scenario", json={"name": "s1-vertical"}, headers=AUTHORIZED, timeout=30)
+    httpx.post(f"{guarded.url}/api/control", json={"action": "play"}, headers=AUTHORIZED, timeout=10)
+
+
+@pytest.mark.parametrize("headers", WRONG, ids=["none", "bearer+x", "no-scheme", "cookie-wrong", "cookie+x"])
+def test_the_apis_websockets_refuse_a_client_without_the_token(guarded, headers):
+    """The stream closes with 1008 before any state (docs/api.md); the tracker's handshake gets 403,
+    so no body it sends reaches the person."""
+    base = f"ws://127.0.0.1:{guarded.api_port}"
+    for path in ("/api/stream", "/api/stream?token=wrong"):
+        with connect(f"{base}{path}", additional_headers=headers, open_timeout=10) as websocket:
+            with pytest.raises(ConnectionClosed) as closed:
+                websocket.recv(timeout=10)
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008, path
+    for path in ("/api/tracker", "/api/tracker?token=wrong"):
+        with pytest.raises(InvalidStatus) as refused:
+            connect(f"{base}{path}", additional_headers=headers, open_timeout=10)
+        assert refused.value.response.status_code == 403, path
+    with connect(f"{base}/api/tracker", additional_headers=AUTHORIZED, open_timeout=10) as tracker:
+        tracker.send('{"eye": [0.0, 0.0], "gaze": [1.0, 0.0, 0.0]}')  # with the token: answered, naming the field
+        assert "eye" in tracker.recv(timeout=10)

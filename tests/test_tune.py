@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
 
@@ -154,10 +155,35 @@ def test_score_study_with_pruning_reports_per_scenario():
     pruned = [t for t in result.trials if t.state == "pruned"]
     assert pruned and all(len(t.scenarios) < 3 for t in pruned)
     assert all(len(t.scenarios) == 3 for t in result.trials if t.state == "complete")
-    # Stopped because a fallback already broke the constraint, or below the feasible median.
+    # Stopped below the feasible median (no constraint here: every complete trial is feasible) of
+    # the trials complete when it was decided, those of the earlier batches; and only then.
     by_number = {t.number: t for t in result.study.trials}
+
+    def median_before(number: int, step: int) -> float | None:
+        peers = [
+            t.intermediate_values[step]
+            for t in result.study.trials
+            if t.state == optuna.trial.TrialState.COMPLETE
+            and t.number < number // 4 * 4
+            and step in t.intermediate_values
+        ]
+        return float(np.median(peers)) if len(peers) >= 2 else None  # startup_trials
+
     for t in pruned:
-        assert t.metrics["fallbacks"] > 0 or by_number[t.number].intermediate_values
+        steps = by_number[t.number].intermediate_values
+        assert steps, t.number  # stopped by a score it reported
+        last = max(steps)
+        assert len(t.scenarios) == last + 1
+        median = median_before(t.number, last)
+        assert median is not None and steps[last] < median, (t.number, last, steps[last], median)
+        assert all(
+            median_before(t.number, s) is None or v >= median_before(t.number, s) for s, v in steps.items() if s < last
+        )
+    for t in result.trials:
+        if t.state == "complete":
+            for step, value in by_number[t.number].intermediate_values.items():
+                median = median_before(t.number, step)
+                assert median is None or value >= median, (t.number, step, value, median)
     feasible = [t for t in result.trials if t.feasible]
     assert feasible and result.pareto == [max(feasible, key=lambda t: t.values[0])]
     assert params_and_values(result) == params_and_values(tune(spec, 16, workers=0))
