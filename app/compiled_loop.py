@@ -24,7 +24,7 @@ logger = logging.getLogger(__name__)
 HOUSEKEEPING_HZ = 50.0
 # The share of each period the compiled thread spins before its deadline rather than sleep to it:
 # this kernel (PREEMPT_NONE, a VM) wakes a sleeping thread late by up to milliseconds under load,
-# a spinning one is already running (docs/method.md §14; measured in README's live loop rows).
+# a spinning one is already running (docs/method.md §14; measured in docs/core.md's live loop rows).
 SPIN_SHARE = 0.2
 
 

@@ -199,3 +199,15 @@ def test_every_command_s_help_exits_0(command):
     done = subprocess.run([sys.executable, *command, "--help"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "usage:" in done.stdout
+
+
+def test_the_readme_s_python_example_runs_and_moves_the_hand():
+    """The README's example of the controller from Python, as a user would paste it."""
+    readme = (ROOT / "README.md").read_text()
+    example = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    check = (
+        "\nassert command.status == 'ok'"
+        "\nassert abs(KinematicState(robot, q).p_ee - start.p_ee - [0.1, 0, 0]).max() < 1e-3\n"
+    )
+    done = subprocess.run([sys.executable, "-c", example + check], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr

@@ -285,12 +285,14 @@ def assert_same_qp(situation) -> None:
             assert deviation <= tolerance(values, name, rung), f"rung {rung}, {name}: {deviation:.3g}"
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(situations())
 def test_every_rung_assembles_the_same_qp(situation):
     assert_same_qp(situation)
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(person_situations())
 def test_with_the_person_alone_every_rung_assembles_the_same_qp(situation):
@@ -299,6 +301,7 @@ def test_with_the_person_alone_every_rung_assembles_the_same_qp(situation):
     assert_same_qp(situation)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(person_situations())
 def test_with_the_person_a_period_commands_and_reports_the_same(situation):
@@ -373,6 +376,7 @@ def assert_same_run(python: dict, core: dict) -> None:
     np.testing.assert_allclose(np.array(core["q"]), np.array(python["q"]), rtol=0, atol=1e-8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", scenario.shipped())
 def test_shipped_scenarios_run_the_same(name):
     assert_same_run(*both_backends(scenario.read(name).data))
@@ -408,6 +412,7 @@ VARIANTS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_test_scenarios_run_the_same(variant):
     name, sections = VARIANTS[variant]
@@ -428,6 +433,7 @@ PERSON_RUNS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PERSON_RUNS)
 def test_the_persons_runs_run_the_same(name):
     python, core = both_backends(PERSON_RUNS[name])

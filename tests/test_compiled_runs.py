@@ -16,6 +16,8 @@ from solver.trajectory import Segment, Trajectory, trajectory_from_spec
 from tests.conftest import shipped
 from tests.test_compiled import PERSON_RUNS, VARIANTS, with_sections
 
+pytestmark = pytest.mark.slow
+
 # The result's per-period metrics, compared within METRIC_TOLERANCE (absolute or relative: the
 # view angle is in degrees); q within Q_TOLERANCE [rad],
 # and qd, whose period moves q by dt·qd, within Q_TOLERANCE / dt: the two paths' QP solves agree to

@@ -93,7 +93,7 @@ def random_scenarios(draw):
             "alpha": draw(st.sampled_from([0.0, 1000.0, 20000.0])),
             "approach": draw(st.sampled_from(["linear", "quadratic"])),
         },
-        # T_ρ long enough for the arm to come back from T·δ⁺ at its speed limits (README, limitations)
+        # T_ρ long enough for the arm to come back from T·δ⁺ at its speed limits (README, Limitations)
         "relaxation": {"enabled": draw(st.booleans()), "t_rho": 0.6, "q_low": draw(st.sampled_from([0.1, 10.0]))},
         "human": {
             "eye": (p_ee + rng.uniform(-1, 1, 3)).tolist(),

@@ -15,7 +15,7 @@ from app.session import SERIES, Session
 from solver import compiled, scenario
 from tests.app_server import ROOT, AppProcess
 
-pytestmark = pytest.mark.skipif(not compiled.available(), reason="the compiled core is not built")
+pytestmark = [pytest.mark.skipif(not compiled.available(), reason="the compiled core is not built"), pytest.mark.slow]
 SCENARIOS = ("s1-vertical", "s2-singularity", "s3-obstacle-elbow", "s4-gaze", "s5-coworker", "s6-view-cone")
 PERIODS = 700  # beyond the first leg's end: the way back is followed too
 PERSON_SERIES = ("gaze_distance", "view_angle", "separation")
@@ -301,7 +301,7 @@ def test_the_app_runs_its_loop_at_1_khz(app_1khz):
         last, t1 = client.get("/api/health").json(), client.get("/api/state").json()["t"]
     assert last["loop"] == "compiled" and last["rate_hz"] == 1000
     rate = (last["periods"] - first["periods"]) / (last["uptime_s"] - first["uptime_s"])  # the loop's own count
-    assert rate >= 900, rate  # 1 kHz less what this VM's stalls drop (the README's live-loop table)
+    assert rate >= 900, rate  # 1 kHz less what this VM's stalls drop (docs/core.md's live-loop table)
     assert t1 - t0 == pytest.approx((last["periods"] - first["periods"]) * 1e-3, abs=0.1)  # 1 ms a period
     for key in ("missed_periods", "overruns", "uptime_s"):
         assert key in last

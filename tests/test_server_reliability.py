@@ -27,6 +27,8 @@ from solver import scenario
 from solver.person import RADII
 from tests.app_server import AppProcess
 
+pytestmark = pytest.mark.slow
+
 TOKEN = "s3cret-token"
 OBSTACLE = {"shape": "sphere", "center": [0.6, -0.5, 0.3], "radius": 0.05}
 HUMAN = {"eye": [0.9, -0.6, 0.4], "gaze": [-1.0, 0.3, -0.3]}

@@ -20,6 +20,8 @@ from solver.tune.report import plot_importance, plot_pareto, write_best, write_t
 from solver.tune.spec import read_spec, validate_spec
 from tests.conftest import Q_HOME
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 EYE, GAZE = [1.2, -0.9, 0.6], [-1.0, 0.6, -0.6]
 
