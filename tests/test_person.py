@@ -199,6 +199,7 @@ def test_the_swept_capsule_distance_is_exact_against_brute_force_sampling():
         assert sampled - exact <= 0.5 / 40 * (np.linalg.norm(b1 - a1) + np.linalg.norm(b2 - a2) + np.linalg.norm(w))
 
 
+@pytest.mark.slow
 def test_robot_to_body_distances_match_brute_force_sampling():
     """Every (robot capsule, body part) distance, still and swept, against the two capsules'
     axes sampled densely, minus both radii."""
