@@ -160,3 +160,22 @@ def test_a_standing_person_under_three_centimetres_of_noise_is_never_a_protectiv
     result = runner.run(scenario.validate(data))
     assert "protective_stop" not in result["status"] and result["summary"]["fallbacks"] == 0
     assert np.percentile(result["human_speed_estimated"], 95) < 0.2
+
+
+def test_a_person_who_steps_into_the_arm_is_a_protective_stop_never_a_fault():
+    """Tracked at 30 Hz, a person walks at 1 m/s into the arm's workspace, through where the hand
+    works, stands there and walks back out: the arm holds in a protective stop, nothing latches,
+    and it resumes by itself and reaches its goal once they have left."""
+    data = walk_up(1.0, -0.25, 0.5, 0.01)  # they stop with the torso 25 cm past the hand's path
+    (walk,) = data["human"]["motion"]
+    back = {"from": walk["to"] + 1.0, "to": walk["to"] + 1.0 + (walk["to"] - walk["from"]), "velocity": [1.0, 0.0, 0.0]}
+    data["human"]["motion"] = [walk, back]
+    data["trajectory"] = {"waypoints": WALK_UP["trajectory"]["waypoints"]}  # long enough to resume after
+    result = runner.run(scenario.validate(data))
+    status = result["status"]
+    assert "protective_stop" in status
+    assert "fault_latched" not in status and "stopped" not in status
+    assert result["summary"]["fallbacks"] == 0
+    last = len(status) - 1 - status[::-1].index("protective_stop")
+    assert result["t"][last] < back["to"] + 2.0 and "ok" in status[last:]  # resumed on its own
+    assert result["summary"]["final_position_error"] < 1e-3
