@@ -41,7 +41,11 @@ HISTORY_SECONDS = 60.0
 TRAIL_LENGTH = 300  # EE positions kept for the trail (3 s at 100 Hz)
 GOAL_SPEED = 0.15  # [m/s] average speed of a segment replanned to a dragged goal
 VELOCITY_HOLD = 0.15  # [s] a moved obstacle's estimated velocity lapses after this
-TRACKER_NOISE = 0.01  # [m] the tracker's noise the person's estimate assumes, per coordinate
+# [m] the tracker's noise per coordinate the person's estimate assumes: assuming more noise than
+# the tracker has costs little (1 cm of noise told 3 cm: a standing person reads 0.026 m/s at the
+# 95th percentile, a walk 0.95–1.24 m/s 0.3 s after it starts), assuming less is ruinous (2 cm
+# told 1 cm: 3 m/s for a person standing still), so the default is a poor tracker's 3 cm.
+TRACKER_NOISE = 0.03
 PREDICT_HOLD = 0.5  # [s] the estimate is predicted at most this far past its newest data, then held there
 CLOCK_SKEW = 10.0  # [s] a tracker's `t` this close to the app's Unix time is taken as Unix time
 REPLAY_RATE = 30.0  # [Hz] a built-in clip played in the Person folder feeds the estimate this often
