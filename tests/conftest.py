@@ -61,3 +61,14 @@ def loop_rates(urls: list[str], seconds: float) -> list[float]:
     time.sleep(seconds)
     last = [httpx.get(f"{url}/api/health", timeout=10).json() for url in urls]
     return [(b["periods"] - a["periods"]) / (b["uptime_s"] - a["uptime_s"]) for a, b in zip(first, last)]
+
+
+def wait_for(condition, timeout: float = 10.0) -> bool:
+    """Polls ``condition`` until it holds (True) or ``timeout`` [s] passes (False): a period may
+    be late on a busy machine, so no test reads the state after a fixed sleep."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True

@@ -18,20 +18,9 @@ from solver import scenario
 from solver.controller import FALLBACK_STATUSES
 from solver.qp import QpSolver
 from tests.app_server import AppProcess
-from tests.conftest import loop_rates
+from tests.conftest import loop_rates, wait_for
 
 OBSTACLE = {"shape": "sphere", "center": [0.6, -0.5, 0.3], "radius": 0.05}
-
-
-def wait_for(condition, timeout: float = 10.0) -> bool:
-    """Polls ``condition`` until it holds (True) or ``timeout`` [s] passes (False): a period may
-    be late on a busy machine, so no test reads the state after a fixed sleep."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.02)
-    return True
 
 
 def test_health_and_state(client):

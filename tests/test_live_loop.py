@@ -14,21 +14,13 @@ from app.compiled_loop import LiveLoop
 from app.session import SERIES, Session
 from solver import compiled, scenario
 from tests.app_server import ROOT, AppProcess
+from tests.conftest import wait_for
 
 pytestmark = [pytest.mark.skipif(not compiled.available(), reason="the compiled core is not built"), pytest.mark.slow]
 SCENARIOS = ("s1-vertical", "s2-singularity", "s3-obstacle-elbow", "s4-gaze", "s5-coworker", "s6-view-cone")
 PERIODS = 700  # beyond the first leg's end: the way back is followed too
 PERSON_SERIES = ("gaze_distance", "view_angle", "separation")
 LONG_LEGS = {"s5-coworker": 2000}  # a 16 s leg, longer with its stops for the person
-
-
-def wait_for(condition, timeout: float = 10.0) -> bool:
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

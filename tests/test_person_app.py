@@ -22,22 +22,11 @@ from app.tuning import Tuner
 from app.viewer import Viewer, value_scale
 from solver import scenario
 from solver.person import Body, Motion
-from tests.conftest import shipped
+from tests.conftest import shipped, wait_for
 
 EYE, GAZE = [1.2, -0.9, 0.6], [-1.0, 0.6, -0.6]
 BODY = person.standing_body({"eye": EYE, "gaze": GAZE})
 HUMAN = {"eye": EYE, "gaze": GAZE, "body": BODY}
-
-
-def wait_for(condition, timeout: float = 10.0) -> bool:
-    """Polls ``condition`` until it holds (True) or ``timeout`` [s] passes (False): a period may
-    be late on a busy machine, so no test reads the state after a fixed sleep."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.02)
-    return True
 
 
 def recording(session: Session) -> list:

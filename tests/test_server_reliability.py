@@ -26,6 +26,7 @@ from app.stream import StateFeed, finite, to_json
 from solver import scenario
 from solver.person import RADII
 from tests.app_server import AppProcess
+from tests.conftest import wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -45,16 +46,6 @@ def limited():
     process.stop()
 
 
-def until(condition, timeout: float = 10.0) -> bool:
-    """Polls ``condition`` (a period may be late on a busy machine); True once it holds."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.02)
-    return True
-
-
 # -- the stale human -----------------------------------------------------------------------
 
 
@@ -70,7 +61,7 @@ def test_human_data_goes_stale_after_its_timeout_and_fresh_data_brings_it_back(c
     assert fresh["human"]["stale"] is False and fresh["human"]["timeout"] == 0.3
     assert fresh["metrics"]["min_obstacle_distance"] is None  # s1 has no obstacles
 
-    assert until(lambda: client.get("/api/state").json()["metrics"]["min_obstacle_distance"] is not None)
+    assert wait_for(lambda: client.get("/api/state").json()["metrics"]["min_obstacle_distance"] is not None)
     stale = client.get("/api/state").json()
     assert stale["human"]["stale"] is True and stale["human"]["age_s"] > 0.3
     assert stale["human"]["obstacles"] == [  # without a body, the person is the head sphere
@@ -90,7 +81,7 @@ def test_human_data_goes_stale_after_its_timeout_and_fresh_data_brings_it_back(c
         return [d for t, d in zip(history["t"], history["min_obstacle_distance"], strict=True) if t > stale["t"]]
 
     # The periods it ran before the next housekeeping wrote it the scene may not have it; from then on, all do.
-    assert until(lambda: len([d for d in loop_distances() if d is not None]) >= 10), loop_distances()
+    assert wait_for(lambda: len([d for d in loop_distances() if d is not None]) >= 10), loop_distances()
     measured = loop_distances()
     first = next(k for k, d in enumerate(measured) if d is not None)
     assert None not in measured[first:], measured
@@ -100,12 +91,12 @@ def test_human_data_goes_stale_after_its_timeout_and_fresh_data_brings_it_back(c
     assert again.status_code == 200
     back = client.get("/api/state").json()
     assert back["human"]["stale"] is False and back["human"]["age_s"] < 0.3
-    assert until(lambda: client.get("/api/state").json()["metrics"]["min_obstacle_distance"] is None)
+    assert wait_for(lambda: client.get("/api/state").json()["metrics"]["min_obstacle_distance"] is None)
 
 
 def test_human_without_a_timeout_never_goes_stale(client):
     assert client.put("/api/human", json=HUMAN).json() == HUMAN  # no timeout key: as before
-    assert until(lambda: client.get("/api/state").json()["human"]["age_s"] > 0.3)
+    assert wait_for(lambda: client.get("/api/state").json()["human"]["age_s"] > 0.3)
     human = client.get("/api/state").json()["human"]
     assert human["stale"] is False and human["timeout"] is None and human["age_s"] > 0.3
 
@@ -133,7 +124,7 @@ def test_a_stale_human_turns_the_gaze_term_off_and_becomes_an_obstacle_in_the_pe
     assert periods[-1].human is not None and [o.id for o in periods[-1].obstacles] == []
     assert "gaze_point" in session.last.info  # the gaze term ran
     version = session.version
-    assert until(lambda: session.state()["human"]["stale"])  # 50 ms on the clock, however late
+    assert wait_for(lambda: session.state()["human"]["stale"])  # 50 ms on the clock, however late
     session.tick()
     assert periods[-1].human is None
     (sphere,) = periods[-1].obstacles  # without a body, the head sphere (tests/test_person_app.py: a body)
@@ -470,7 +461,7 @@ def test_a_killed_server_leaves_no_offline_run_worker_behind():
         assert workers
     finally:
         process.stop()  # SIGKILL: no shutdown hook runs
-    assert until(lambda: not any(Path(f"/proc/{p}").exists() for p in workers), timeout=5.0), workers
+    assert wait_for(lambda: not any(Path(f"/proc/{p}").exists() for p in workers), timeout=5.0), workers
 
 
 # -- the loop survived all of it ---------------------------------------------------------------
