@@ -89,26 +89,16 @@ void check(const Parameters& p) {
 
 const char* status_name(Status status) {
   switch (status) {
-    case Status::ok:
-      return "ok";
-    case Status::ssm_slowdown:
-      return "ssm_slowdown";
-    case Status::protective_stop:
-      return "protective_stop";
-    case Status::singularity_slowdown:
-      return "singularity_slowdown";
-    case Status::singularity_stop:
-      return "singularity_stop";
-    case Status::relaxed:
-      return "relaxed";
-    case Status::tracking_only:
-      return "tracking_only";
-    case Status::task_scaled:
-      return "task_scaled";
-    case Status::stopped:
-      return "stopped";
-    case Status::fault_latched:
-      return "fault_latched";
+    case Status::ok: return "ok";
+    case Status::ssm_slowdown: return "ssm_slowdown";
+    case Status::protective_stop: return "protective_stop";
+    case Status::singularity_slowdown: return "singularity_slowdown";
+    case Status::singularity_stop: return "singularity_stop";
+    case Status::relaxed: return "relaxed";
+    case Status::tracking_only: return "tracking_only";
+    case Status::task_scaled: return "task_scaled";
+    case Status::stopped: return "stopped";
+    case Status::fault_latched: return "fault_latched";
   }
   return "?";
 }
@@ -183,8 +173,8 @@ void Controller::watch_protective(const Period& period, const Separation* watch,
     if (watch != nullptr) {
       clearance = watch->clearance(ssm.values);
     } else {  // without monitoring the keep-out distance is the damper's d_s
-      const Separation& person = ssm.separation(s, *robot_, *period.human);
-      clearance = person.pairs.distance.head(person.pairs.count).minCoeff() - obstacle_avoidance.values.d_s;
+      const Pairs& person = ssm.pairs(s, *robot_, *period.human);
+      clearance = person.distance.head(person.count).minCoeff() - obstacle_avoidance.values.d_s;
     }
   }
   if (clearance <= 0.0) {

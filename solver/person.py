@@ -102,8 +102,10 @@ class Body:
         if self.velocities is None:
             return Body(joints, self.radii)
         # the eyes move with the body: at the neck's velocity, else the mean joint's
-        known = [self.velocities[name] for name in self.joints]
-        head = self.velocities.get("neck", np.mean(known, axis=0) if known else np.zeros(3))
+        if "neck" in self.velocities:
+            head = self.velocities["neck"]
+        else:
+            head = np.mean(list(self.velocities.values()), axis=0) if self.velocities else np.zeros(3)
         return Body(joints, self.radii, {"head": head, **self.velocities})
 
     def with_velocity(self, velocity: np.ndarray) -> Body:

@@ -40,14 +40,19 @@ const Separation* SpeedSeparation::monitor(const KinematicState& state, const Ro
   return &separation(state, robot, *period.human);
 }
 
-const Separation& SpeedSeparation::separation(const KinematicState& state, const Robot& robot, const Human& human) {
+const Pairs& SpeedSeparation::pairs(const KinematicState& state, const Robot& robot, const Human& human) {
   parts_.count = 0;
   for (int k = 0; k < human.parts; ++k)
     parts_.add_capsule(human.part_a.col(k), human.part_b.col(k), human.part_radius[k], Vector3::Zero(),
                        Vector3::Zero());
-  Separation& s = separation_;
   capsule_pairs(state.capsule_a, state.capsule_b, robot.description().capsule_radii, parts_,
-                std::numeric_limits<double>::infinity(), s.pairs);
+                std::numeric_limits<double>::infinity(), separation_.pairs);
+  return separation_.pairs;
+}
+
+const Separation& SpeedSeparation::separation(const KinematicState& state, const Robot& robot, const Human& human) {
+  pairs(state, robot, human);
+  Separation& s = separation_;
   const int count = s.pairs.count;
   if (s.allowed.size() < count) {  // grows only
     s.human_speed.resize(count);

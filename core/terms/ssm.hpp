@@ -65,6 +65,9 @@ class SpeedSeparation : public Term {
   // The robot at ``state`` against the person where they are now, whether monitoring is on or
   // not (solver/terms/ssm.py's separation); valid until the next call or period.
   const Separation& separation(const KinematicState& state, const Robot& robot, const Human& human);
+  // Only the (robot capsule, body part) pairs of ``separation``, without speeds or rows (the
+  // protective stop's clearance without monitoring); valid until the next call or period.
+  const Pairs& pairs(const KinematicState& state, const Robot& robot, const Human& human);
   // The factor s ∈ [0, 1] on the task and the trajectory's clock, from ``previous``, the last
   // period's s (docs/method.md §12).
   double time_scale(const Separation& watch, const KinematicState& state, const Period& period, double previous);
