@@ -1,5 +1,5 @@
-# The compiled core (core/): the extension module solver._core, built by scikit-build-core
-# from `pip install -e .`, against the headers and libraries of the pin, proxsuite and
+# The compiled core (core/): the library cobot_core and the extension module solver._core built on
+# it, by scikit-build-core from `pip install -e .`, against the headers and libraries of the pin, proxsuite and
 # cmeel-* wheels of the build environment (pyproject.toml pins the same pin for running).
 cmake_minimum_required(VERSION 3.18...3.31)
 project(cobot_core LANGUAGES CXX)
@@ -30,33 +30,54 @@ find_package(nanobind CONFIG REQUIRED)
 find_package(pinocchio 4.1 CONFIG REQUIRED)
 find_package(proxsuite CONFIG REQUIRED COMPONENTS proxsuite)
 
-nanobind_add_module(
-  _core
-  NB_STATIC
-  NOMINSIZE
-  core/bindings.cpp
+# cobot_core: the algorithms, a static library a C++ program links (examples/period.cpp) as well
+# as the Python module.
+add_library(
+  cobot_core STATIC
   core/controller.cpp
   core/follower.cpp
   core/geometry.cpp
   core/kinematics.cpp
+  core/layout.cpp
   core/live_loop.cpp
   core/qp.cpp
   core/run.cpp
-  core/terms/gaze.cpp
+  core/terms/collision.cpp
+  core/terms/human.cpp
   core/terms/joint_limits.cpp
   core/terms/manipulability.cpp
-  core/terms/obstacles.cpp
   core/terms/relaxation.cpp
   core/terms/singularity.cpp
   core/terms/ssm.cpp
   core/terms/tracking.cpp
   core/trajectory.cpp)
-target_link_libraries(_core PRIVATE pinocchio::pinocchio_default pinocchio::pinocchio_parsers proxsuite::proxsuite
-                                    coal::coal)
-target_compile_options(_core PRIVATE -Wall -Wextra)
+target_include_directories(cobot_core PUBLIC core)
 find_package(Threads REQUIRED)
-target_link_libraries(_core PRIVATE Threads::Threads)
+target_link_libraries(cobot_core PUBLIC pinocchio::pinocchio_default pinocchio::pinocchio_parsers proxsuite::proxsuite
+                                        coal::coal Threads::Threads)
+target_compile_options(cobot_core PRIVATE -Wall -Wextra)
+set_target_properties(cobot_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+# The Python module: one binding file per domain.
+nanobind_add_module(
+  _core
+  NB_STATIC
+  NOMINSIZE
+  core/python/module.cpp
+  core/python/robot.cpp
+  core/python/trajectory.cpp
+  core/python/parameters.cpp
+  core/python/controller.cpp
+  core/python/live_loop.cpp
+  core/python/testing.cpp)
+target_link_libraries(_core PRIVATE cobot_core)
+target_compile_options(_core PRIVATE -Wall -Wextra)
 # solver/_core*.so finds the wheels' libraries in site-packages/cmeel.prefix/lib.
 set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")
+
+# The C++ example: one period of a scenario, as a robot's real-time controller would run it
+# (tests/test_core_example.py builds it in the editable build's tree and runs it).
+add_executable(period_example EXCLUDE_FROM_ALL examples/period.cpp)
+target_link_libraries(period_example PRIVATE cobot_core)
 
 install(TARGETS _core LIBRARY DESTINATION solver)

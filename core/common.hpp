@@ -2,7 +2,7 @@
 //
 // Every function that mirrors a numpy expression of solver/ keeps numpy's NaN rules, so that
 // a state without a reading (NaN) takes the same path through the period as in Python
-// (docs/method.md §8): np.maximum/np.minimum propagate NaN, Python's max/min do not.
+// (docs/method.md §12): np.maximum/np.minimum propagate NaN, Python's max/min do not.
 #pragma once
 
 #include <Eigen/Core>

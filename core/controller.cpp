@@ -1,10 +1,12 @@
 #include "controller.hpp"
 
+#include <cstdio>
+
 namespace cobot {
 
 namespace {
 
-// The fallback ladder (docs/method.md §8): each rung changes the period and solves again.
+// The fallback ladder (docs/method.md §12): each rung changes the period and solves again.
 // Relaxation forced on, then the secondary objectives dropped, then the task scaled down,
 // then a QP that only brakes (task 0) while it keeps every constraint.
 struct Rung {
@@ -47,44 +49,40 @@ double nan_to_num(double x) {
 
 }  // namespace
 
+// The ranges and rules are those of solver/terms' declarations, which declare every parameter;
+// tests/test_core_parameters.py holds the two to each other.
 void check(const Parameters& p) {
-  const auto finite = [](double value, const char* field) {
-    require(std::isfinite(value), std::string(field) + ": expected a finite number");
+  const auto in = [](double value, double low, double high, const std::string& field) {
+    if (std::isfinite(value) && value >= low && value <= high) return;
+    char range[64];
+    std::snprintf(range, sizeof range, "[%g, %g]", low, high);
+    throw InvalidInput(field + ": expected a value in " + range);
   };
-  const auto positive = [&](double value, const char* field) {
-    finite(value, field);
-    require(value > 0, std::string(field) + ": expected a positive number");
-  };
-  const auto non_negative = [&](double value, const char* field) {
-    finite(value, field);
-    require(value >= 0, std::string(field) + ": expected a number ≥ 0");
-  };
-  positive(p.tracking.q_weight, "q_weight");
-  positive(p.joint_limits.rho_i, "joint_limits.rho_i");
-  non_negative(p.joint_limits.rho_s, "joint_limits.rho_s");
-  positive(p.joint_limits.xi, "joint_limits.xi");
+  in(p.tracking.q_weight, 1e-6, 1e6, "q_weight");
+  in(p.joint_limits.rho_i, 1e-3, 1.0, "joint_limits.rho_i");
+  in(p.joint_limits.rho_s, 0.0, 0.5, "joint_limits.rho_s");
+  in(p.joint_limits.xi, 1e-3, 100.0, "joint_limits.xi");
   require(p.joint_limits.rho_s < p.joint_limits.rho_i, "joint_limits.rho_s: must be below joint_limits.rho_i");
-  positive(p.collision.d_i, "collision.d_i");
-  non_negative(p.collision.d_s, "collision.d_s");
-  positive(p.collision.xi, "collision.xi");
+  in(p.collision.d_i, 1e-3, 2.0, "collision.d_i");
+  in(p.collision.d_s, 0.0, 1.0, "collision.d_s");
+  in(p.collision.xi, 1e-3, 100.0, "collision.xi");
   require(p.collision.d_s < p.collision.d_i, "collision.d_s: must be below collision.d_i");
-  positive(p.relaxation.t_rho, "relaxation.t_rho");
-  positive(p.relaxation.q_low, "relaxation.q_low");
-  positive(p.relaxation.q_high, "relaxation.q_high");
-  for (int k = 0; k < 6; ++k) non_negative(p.relaxation.bound[k], "relaxation.bound");
-  non_negative(p.manipulability.alpha, "manipulability.alpha");
+  in(p.relaxation.t_rho, 1e-3, 100.0, "relaxation.t_rho");
+  in(p.relaxation.q_low, 1e-6, 1e10, "relaxation.q_low");
+  in(p.relaxation.q_high, 1e-6, 1e12, "relaxation.q_high");
+  for (int k = 0; k < 6; ++k) in(p.relaxation.bound[k], 0.0, 1e4, "relaxation.bound[" + std::to_string(k) + "]");
+  in(p.manipulability.alpha, 0.0, 1e7, "manipulability.alpha");
   require(p.manipulability.order == 1 || p.manipulability.order == 2, "manipulability.order: expected 1 or 2");
-  non_negative(p.human.beta, "human.beta");
-  non_negative(p.human.half_angle, "human.half_angle");
-  require(p.human.half_angle < 90, "human.half_angle: expected an angle below 90°");
-  non_negative(p.singularity.m_slow, "singularity.m_slow");
-  non_negative(p.singularity.m_stop, "singularity.m_stop");
+  in(p.human.beta, 0.0, 1e7, "human.beta");
+  in(p.human.half_angle, 0.0, 89.0, "human.half_angle");
+  in(p.singularity.m_slow, 0.0, 1.0, "singularity.m_slow");
+  in(p.singularity.m_stop, 0.0, 1.0, "singularity.m_stop");
   require(p.singularity.m_stop < p.singularity.m_slow, "singularity.m_stop: must be below singularity.m_slow");
-  non_negative(p.ssm.human_speed, "ssm.human_speed");
-  non_negative(p.ssm.reaction_time, "ssm.reaction_time");
-  positive(p.ssm.deceleration, "ssm.deceleration");
-  non_negative(p.ssm.intrusion, "ssm.intrusion");
-  non_negative(p.ssm.uncertainty, "ssm.uncertainty");
+  in(p.ssm.human_speed, 0.0, 10.0, "ssm.human_speed");
+  in(p.ssm.reaction_time, 0.0, 2.0, "ssm.reaction_time");
+  in(p.ssm.deceleration, 0.05, 50.0, "ssm.deceleration");
+  in(p.ssm.intrusion, 0.0, 2.0, "ssm.intrusion");
+  in(p.ssm.uncertainty, 0.0, 1.0, "ssm.uncertainty");
 }
 
 const char* status_name(Status status) {

@@ -1,4 +1,4 @@
-// One control period: kinematics → terms → QP → a safe command (docs/method.md §8), as
+// One control period: kinematics → terms → QP → a safe command (docs/method.md §12), as
 // solver/controller.py: the joint box with the acceleration limits, the singularity guard,
 // speed and separation monitoring, the person among the obstacles, the fallback ladder, the
 // latch, the clipping, and joints without a reading.
@@ -7,10 +7,10 @@
 #include <array>
 #include <memory>
 
-#include "terms/gaze.hpp"
+#include "terms/collision.hpp"
+#include "terms/human.hpp"
 #include "terms/joint_limits.hpp"
 #include "terms/manipulability.hpp"
-#include "terms/obstacles.hpp"
 #include "terms/relaxation.hpp"
 #include "terms/singularity.hpp"
 #include "terms/ssm.hpp"
@@ -37,7 +37,7 @@ const char* status_name(Status status);
 
 inline constexpr double kFeasibilityTolerance = 1e-6;  // largest constraint violation accepted from the solver
 inline constexpr int kLatchPeriods = 50;               // consecutive "stopped" periods after which the fault latches
-// The protective stop (docs/method.md §12.1), as solver/controller.py's CLEAR_MARGIN, CLEAR_DWELL
+// The protective stop (docs/method.md §10.1), as solver/controller.py's CLEAR_MARGIN, CLEAR_DWELL
 // and RESUME_TIME: it holds until the person has been clear by the margin [m] for the dwell [s];
 // the task then comes back over the resume time [s].
 inline constexpr double kClearMargin = 0.05;
@@ -61,10 +61,10 @@ struct ControllerState {
 struct Parameters {
   TrackingParameters tracking;              // ""
   JointLimitsParameters joint_limits;       // "joint_limits"
-  ObstacleParameters collision;             // "collision"
+  CollisionParameters collision;            // "collision"
   RelaxationParameters relaxation;          // "relaxation"
   ManipulabilityParameters manipulability;  // "manipulability"
-  GazeParameters human;                     // "human"
+  HumanAwarenessParameters human;           // "human"
   SingularityParameters singularity;        // "singularity"
   SpeedSeparationParameters ssm;            // "ssm"
 };
@@ -101,6 +101,7 @@ class Controller {
 
   const Robot& robot() const { return *robot_; }
   Workspace& workspace() { return workspace_; }
+  const Workspace& workspace() const { return workspace_; }
 
   Parameters parameters() const;
   // Checks ``parameters`` and applies them all, or raises and changes nothing.
@@ -108,10 +109,10 @@ class Controller {
 
   Tracking tracking;
   JointLimits joint_limits;
-  ObstacleAvoidance obstacle_avoidance;
+  CollisionAvoidance obstacle_avoidance;
   Relaxation relaxation;
   Manipulability manipulability;
-  Gaze gaze;
+  HumanAwareness gaze;
   SingularityGuard singularity;
   SpeedSeparation ssm;
 
@@ -137,12 +138,12 @@ class Controller {
   // The period with the box, the person among the obstacles, both scales and the separation
   // filled in, the protective stop watched; the scales.
   Scales begin(const Vector& q, Period& period, ControllerState& state);
-  // Enters, holds or leaves the protective stop from the person's clearance (docs/method.md §12.1).
+  // Enters, holds or leaves the protective stop from the person's clearance (docs/method.md §10.1).
   void watch_protective(const Period& period, const Separation* watch, ControllerState& state);
   // The protective stop's period: the QP that holds the task, else qd = 0.
   Status hold(const Period& period);
   // ``period``'s obstacles and the person's parts, each swept over the prediction horizon
-  // ssm.reaction_time and moving at the person's measured velocity (docs/method.md §4, §11).
+  // ssm.reaction_time and moving at the person's measured velocity (docs/method.md §4, §9).
   void scene(Period& period);
   Status fallback_ladder(const Period& period, double alone_scale, ControllerState& state);
   bool build(const Period& period);

@@ -3,10 +3,10 @@
 // Every end effector follows its own trajectory (the same path from its own start pose) on one
 // clock, the trajectories' own: it advances by pace·dt a period, where the pace is the time scale
 // the controller returned the period before (1 unless the singularity guard slows the task,
-// docs/method.md §10). One period:
+// docs/method.md §11). One period:
 //
 //   r(t + T) = trajectory.sample(clock + pace·dt), r(t) = trajectory.sample(clock) for every end
-//   effector, into the controller's workspace; the controller's step from q (docs/method.md §8);
+//   effector, into the controller's workspace; the controller's step from q (docs/method.md §12);
 //   q += dt·qd; clock += pace·dt; pace = the step's time scale.
 //
 // The caller owns the FollowerState (a plain struct: the offline run keeps one on its stack, the

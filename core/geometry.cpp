@@ -19,22 +19,23 @@ void Obstacles::reserve(int capacity) {
 }
 
 void Obstacles::assign(const Eigen::Ref<const Matrix>& rows) {
-  require(rows.cols() == kFields, "obstacles must have 29 columns");
+  const ObstacleRow& f = obstacle_row();
+  require(rows.cols() == f.layout.size(), "obstacles must have obstacle_row().layout.size() columns");
   reserve(static_cast<int>(rows.rows()));
   count = static_cast<int>(rows.rows());
   for (int i = 0; i < count; ++i) {
     const auto row = rows.row(i);
-    const double kind = row[0];
+    const double kind = row[f.shape];
     require(kind == 0.0 || kind == 1.0 || kind == 2.0, "obstacle shape must be 0 (sphere), 1 (capsule) or 2 (box)");
     shape[i] = static_cast<Shape>(static_cast<int>(kind));
-    a.col(i) = row.segment<3>(1).transpose();
-    b.col(i) = row.segment<3>(4).transpose();
-    radius[i] = row[7];
-    center.col(i) = row.segment<3>(8).transpose();
-    size.col(i) = row.segment<3>(11).transpose();
-    for (int r = 0; r < 3; ++r) rotation[i].row(r) = row.segment<3>(14 + 3 * r);
-    velocity.col(i) = row.segment<3>(23).transpose();
-    sweep.col(i) = row.segment<3>(26).transpose();
+    a.col(i) = row.segment<3>(f.a).transpose();
+    b.col(i) = row.segment<3>(f.b).transpose();
+    radius[i] = row[f.radius];
+    center.col(i) = row.segment<3>(f.center).transpose();
+    size.col(i) = row.segment<3>(f.size).transpose();
+    for (int r = 0; r < 3; ++r) rotation[i].row(r) = row.segment<3>(f.rotation + 3 * r);
+    velocity.col(i) = row.segment<3>(f.velocity).transpose();
+    sweep.col(i) = row.segment<3>(f.sweep).transpose();
   }
 }
 
@@ -269,7 +270,7 @@ namespace {
 // The view cone's point closest to ``p``: apex ``eye``, unit axis ``u``, half-angle ``theta``
 // [rad]. With x = (p − eye)·u and ρ the distance to the axis: inside d = 0; where the apex is
 // closest d = ‖p − eye‖; elsewhere d = ρ cos θ − x sin θ, with the surface's unit normal as
-// gradient (docs/method.md §13).
+// gradient (docs/method.md §8).
 GazePoint closest_cone_point(const Vector3& p, const Vector3& eye, const Vector3& u, double theta) {
   const Vector3 w = p - eye;
   const double along = w.dot(u);

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "common.hpp"
+#include "layout.hpp"
 
 namespace cobot {
 
@@ -12,19 +13,15 @@ enum class Shape { sphere = 0, capsule = 1, box = 2 };
 
 // The obstacles of one period, one column each (solver/geometry.py's Obstacle); capacity only grows.
 struct Obstacles {
-  // One row per obstacle in this order: shape, a (3), b (3), radius, center (3), size (3),
-  // rotation (9, row by row), velocity (3), sweep (3).
-  static constexpr int kFields = 29;
-
   int count = 0;
   std::vector<Shape> shape;
   // A capsule's sweep w: the capsule is the union of its translates by τ·w, τ ∈ [0, 1]
-  // (docs/method.md §11); zero for a still one.
+  // (docs/method.md §9); zero for a still one.
   Matrix3x a, b, center, size, velocity, sweep;
   Vector radius;
   std::vector<Matrix3> rotation;
 
-  // Copies ``rows`` (count × kFields); raises InvalidInput for an unknown shape.
+  // Copies ``rows``, one obstacle_row() each; raises InvalidInput for an unknown shape.
   void assign(const Eigen::Ref<const Matrix>& rows);
   // Copies ``other``'s obstacles.
   void assign(const Obstacles& other);
@@ -54,13 +51,13 @@ void capsule_pairs(const Matrix3x& a, const Matrix3x& b, const Vector& radius, c
 
 // The closest points c1 on segment a1–b1 and c2 on the parallelogram swept by segment a2–b2
 // along w, {a2 + u (b2 − a2) + τ w : u, τ ∈ [0, 1]}: the nearest of seven closed forms
-// (docs/method.md §11, solver/geometry.py's closest_points_swept).
+// (docs/method.md §9, solver/geometry.py's closest_points_swept).
 void closest_points_swept(const Vector3& a1, const Vector3& b1, const Vector3& a2, const Vector3& b2, const Vector3& w,
                           Vector3& c1, Vector3& c2);
 
 enum class GazeModel { ray, line, cone };
 
-// The gaze point closest to the end effector (docs/method.md §7, §13).
+// The gaze point closest to the end effector (docs/method.md §7, §8).
 struct GazePoint {
   Vector3 point;    // G* [m]
   double distance;  // d_h [m]

@@ -1,6 +1,6 @@
 // numpy.linalg.lstsq's solution of least norm, J⁺ rhs with the singular values at most
 // rcond·σ_max dropped: the one solver relaxation's return and speed and separation monitoring
-// share (docs/method.md §5.1, §12).
+// share (docs/method.md §5.1, §10).
 #pragma once
 
 #include <Eigen/SVD>

@@ -19,7 +19,7 @@ constexpr int kFifoPriority = 50;  // SCHED_FIFO priority when the process may u
 constexpr int kNiceness = -10;     // else the thread's nice value when the OS allows it (app/loop.py's)
 
 // The angle between the gaze and the direction from the eyes to ``p`` [degrees] (docs/method.md
-// §13), as solver/geometry.py's view_angle.
+// §8), as solver/geometry.py's view_angle.
 double view_angle(const Vector3& p, const Vector3& eye, const Vector3& gaze) {
   const Vector3 u = gaze / std::sqrt(gaze.dot(gaze)), w = p - eye;
   const double along = w.dot(u);
@@ -28,10 +28,9 @@ double view_angle(const Vector3& p, const Vector3& eye, const Vector3& gaze) {
 }
 
 template <class Values>
-double* put(double* out, const Values& values) {  // row by row
+void put(double* out, const Values& values) {  // row by row
   using Rows = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   Eigen::Map<Rows>(out, values.rows(), values.cols()) = values;
-  return out + values.size();
 }
 
 // The smallest distance of the pairs; NaN without one.
@@ -50,8 +49,9 @@ LiveLoop::LiveLoop(std::shared_ptr<const Robot> robot, double dt, double spin)
       period_(std::chrono::nanoseconds(static_cast<std::int64_t>(dt * 1e9))),
       spin_(std::chrono::nanoseconds(static_cast<std::int64_t>(spin * 1e9))),
       controller_(robot),
-      row_(LiveRow::size(robot->nv()), kNaN),
-      rows_(static_cast<size_t>(kRows) * LiveRow::size(robot->nv())),
+      row_layout_(robot->nv()),
+      row_(row_layout_.layout.size(), kNaN),
+      rows_(static_cast<size_t>(kRows) * row_layout_.layout.size()),
       starts_(new std::atomic<std::int64_t>[kTimings]) {
   require(std::isfinite(dt) && dt > 0, "dt: expected a positive period [s]");
   require(std::isfinite(spin) && spin >= 0 && spin < dt, "spin: expected 0 ≤ spin < dt [s]");
@@ -137,11 +137,9 @@ void LiveLoop::take_inputs() {
     obstacles_.assign(in.obstacles);
     has_human_ = in.human;
     human_ = {in.eye, in.gaze};
-    human_.parts = static_cast<int>(in.parts.rows());  // checked when written
+    human_.set_parts(in.parts);  // checked when written
     person_.count = 0;
     for (int k = 0; k < human_.parts; ++k) {
-      const Eigen::Matrix<double, 1, Human::kPartValues> row = in.parts.row(k);
-      human_.set_part(k, row.data());
       person_.add_capsule(human_.part_a.col(k), human_.part_b.col(k), human_.part_radius[k], Vector3::Zero(),
                           Vector3::Zero());
     }
@@ -205,7 +203,7 @@ void LiveLoop::measure(Status status, double solve_time_us) {
   const Vector3 p_ee = measured.ee_position.col(0);
   const Matrix3 R_ee = measured.ee_rotation.leftCols<3>();
   trajectory_->sample(state_.clock, reference_);
-  const GazeParameters& gaze_values = controller_.gaze.values;
+  const HumanAwarenessParameters& gaze_values = controller_.gaze.values;
   const GazePoint gaze = closest_gaze_point(p_ee, human_.eye, human_.gaze, gaze_values.model, gaze_values.half_angle);
   capsule_pairs(measured.capsule_a, measured.capsule_b, robot_->description().capsule_radii, obstacles_, kInfinity,
                 pairs_);
@@ -228,37 +226,38 @@ void LiveLoop::measure(Status status, double solve_time_us) {
                   pairs_);
     separation = min_distance(pairs_);
   }
-  double* out = row_.data();
-  *out++ = static_cast<double>(motion_sequence_);
-  *out++ = static_cast<double>(legs_);
-  *out++ = running_;
-  *out++ = sim_time_;
-  *out++ = state_.clock;
-  *out++ = static_cast<double>(status);
-  *out++ = state_.pace;
-  *out++ = solve_time_us;
-  *out++ = state_.controller.stopped_periods;
-  *out++ = state_.controller.latched;
-  *out++ = measured.m / robot_->description().m_max;
-  *out++ = gaze.distance;
-  *out++ = view_angle(p_ee, human_.eye, human_.gaze);
-  *out++ = obstacle_distance;
-  *out++ = (p_ee - reference_.translation).norm();
-  *out++ = separation;
-  *out++ = protective;
-  *out++ = state_.controller.previous_ssm_scale;
-  out = put(out, p_ee.transpose());
-  out = put(out, R_ee);
-  out = put(out, reference_.translation.transpose());
-  out = put(out, reference_.rotation);
-  out = put(out, gaze.point.transpose());
-  out = put(out, robot_point.transpose());
-  out = put(out, person_point.transpose());
-  *out++ = state_.controller.protective;
-  *out++ = state_.controller.clear_time;
-  *out++ = state_.controller.resume_scale;
-  out = put(out, state_.q.transpose());
-  put(out, ws.qd.transpose());
+  const LiveRow& f = row_layout_;
+  double* row = row_.data();
+  row[f.sequence] = static_cast<double>(motion_sequence_);
+  row[f.legs] = static_cast<double>(legs_);
+  row[f.running] = running_;
+  row[f.t] = sim_time_;
+  row[f.leg_time] = state_.clock;
+  row[f.status] = static_cast<double>(status);
+  row[f.time_scale] = state_.pace;
+  row[f.solve_time_us] = solve_time_us;
+  row[f.stopped_periods] = state_.controller.stopped_periods;
+  row[f.latched] = state_.controller.latched;
+  row[f.m_ratio] = measured.m / robot_->description().m_max;
+  row[f.gaze_distance] = gaze.distance;
+  row[f.view_angle] = view_angle(p_ee, human_.eye, human_.gaze);
+  row[f.obstacle_distance] = obstacle_distance;
+  row[f.deviation] = (p_ee - reference_.translation).norm();
+  row[f.separation] = separation;
+  row[f.protective_distance] = protective;
+  row[f.ssm_scale] = state_.controller.previous_ssm_scale;
+  put(row + f.p_ee, p_ee.transpose());
+  put(row + f.R_ee, R_ee);
+  put(row + f.reference_position, reference_.translation.transpose());
+  put(row + f.reference_rotation, reference_.rotation);
+  put(row + f.gaze_point, gaze.point.transpose());
+  put(row + f.robot_point, robot_point.transpose());
+  put(row + f.person_point, person_point.transpose());
+  row[f.protective] = state_.controller.protective;
+  row[f.clear_time] = state_.controller.clear_time;
+  row[f.resume_scale] = state_.controller.resume_scale;
+  put(row + f.q, state_.q.transpose());
+  put(row + f.qd, ws.qd.transpose());
 }
 
 void LiveLoop::publish_row() {

@@ -1,9 +1,9 @@
-// The live control loop (docs/method.md §14): a thread of its own that runs one period of the live
+// The live control loop (docs/method.md §13): a thread of its own that runs one period of the live
 // session every dt on absolute deadlines, holding no Python lock while it waits and steps.
 //
 // Python writes the loop's inputs into a mailbox (LiveInputs, under a mutex the loop only
 // try-locks at the start of a period) and reads what every period produced from a ring of rows
-// (LiveRow) and the loop's timing from a ring of period starts, both lock-free with one writer,
+// (layout.hpp's LiveRow) and the loop's timing from a ring of period starts, both lock-free with one writer,
 // the loop: the loop never waits for a Python thread, which the OS may have descheduled while it
 // held a lock (priority inversion: measured, it delayed 1 kHz periods by up to 27 ms). Everything that is not per
 // period (playing the person's motion, the tracker's timeout, the velocity estimated from drags) stays in Python, which
@@ -21,6 +21,7 @@
 
 #include "controller.hpp"
 #include "follower.hpp"
+#include "layout.hpp"
 
 namespace cobot {
 
@@ -55,19 +56,6 @@ struct LiveInputs {
   Parameters parameters;
 };
 
-// One period's outcome, as the session's state and history show it (docs/api.md).
-struct LiveRow {
-  static int size(int nv) { return kFixed + 2 * nv; }
-  // motion sequence, legs travelled back, running, t, leg time, status, time scale, solve time [µs],
-  // stopped periods, latched, manipulability m/m_max, gaze distance, view angle, min obstacle
-  // distance, deviation, separation, protective distance (NaN: none), the monitor's scale, p_ee
-  // (3), R_ee (9, row by row), reference position (3) and rotation (9), gaze point (3), the
-  // monitored closest pair's robot and person points (3 + 3, NaN: none), the protective stop
-  // (whether in it, the time clear, the resume scale)
-  static constexpr int kFixed = 18 + 3 + 9 + 3 + 9 + 3 + 6 + 3;
-  // then q (n), qd (n)
-};
-
 // Where the loop is, for Python: the last motion change it took, the legs it has travelled back
 // since, and whether it plays.
 struct LiveStatus {
@@ -99,7 +87,7 @@ class LiveLoop {
 
   double dt() const { return dt_; }
   int nv() const { return robot_->nv(); }
-  int row_size() const { return LiveRow::size(robot_->nv()); }
+  const LiveRow& row_layout() const { return row_layout_; }
 
   // The mailbox, under its lock (Python releases the GIL while it waits for it).
   std::unique_lock<std::mutex> inputs(LiveInputs*& inputs);
@@ -151,6 +139,7 @@ class LiveLoop {
   int steps_ = 0;
   std::int64_t legs_ = 0;
   std::uint64_t motion_sequence_ = 0;
+  LiveRow row_layout_;
   std::vector<double> row_;
 
   // The rows for Python: a single-producer single-consumer ring.

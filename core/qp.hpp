@@ -1,5 +1,5 @@
 // The QP of one period: the variable layout, the terms' blocks, their stacking and ProxQP
-// (docs/method.md §2, §8), as solver/qp.py does it.
+// (docs/method.md §2, §12), as solver/qp.py does it.
 //
 //     minimize ½ Zᵀ H Z + gᵀ Z  s.t.  A Z = b,  C Z ≤ u,  Z⁻ ≤ Z ≤ Z⁺
 //

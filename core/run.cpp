@@ -14,7 +14,7 @@ double smallest(const Pairs& pairs) {
 }
 
 // The angle between the gaze and the direction from the eyes to ``p`` [degrees, 0…180]
-// (docs/method.md §13), as solver/geometry.py's view_angle.
+// (docs/method.md §8), as solver/geometry.py's view_angle.
 double view_angle(const Vector3& p, const Vector3& eye, const Vector3& gaze) {
   const Vector3 u = gaze / std::sqrt(gaze.dot(gaze)), w = p - eye;
   const double along = w.dot(u);
@@ -51,7 +51,7 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
   Human moved = scene.human;  // the person at the period's time
   const Human* human = scene.has_human ? &moved : nullptr;
   const int parts = scene.human.parts;
-  const GazeParameters& gaze = controller.gaze.values;
+  const HumanAwarenessParameters& gaze = controller.gaze.values;
   const SpeedSeparationParameters& ssm = controller.ssm.values;
   const RobotDescription& description = robot.description();
   FollowerState state = FollowerState::at_rest(q0);

@@ -1,12 +1,14 @@
 """The compiled period (core/, the extension solver._core): when the controller runs it, and the
-arrays it exchanges with it.
+arrays and parameters it exchanges with it.
 
 The terms of solver/terms stay the reference and the extension point: core/terms mirrors each
-of :data:`COMPILED_TERMS` (every built-in term), and the controller runs the compiled period only
-while every other term it holds is switched off (its ``enabled`` parameter false), every value is
-one the core knows and the period gives r(t) of every end effector or of none. The person reaches
-the core as their figure's capsules and velocity; the core sweeps them for the damper and monitors
-them itself, as ``Controller.scene`` and ``SpeedSeparation.monitor`` do.
+built-in term (solver.terms.TERM_CLASSES, the sections of ``_core.SECTIONS``), and the controller
+runs the compiled period only while every other term it holds is switched off (its ``enabled``
+parameter false), every value is one the core knows and the period gives r(t) of every end
+effector or of none. The person reaches the core as their figure's capsules and velocity; the
+core sweeps them for the damper and monitors them itself, as ``Controller.scene`` and
+``SpeedSeparation.monitor`` do. Every array crossing the boundary is found by the field names of
+core/layout.hpp (:class:`Layout`); the parameters by the names of the terms' declarations.
 ``COBOT_BACKEND=python`` (or ``backend="python"``) keeps the Python path.
 
 A whole offline run (solver/runner.py) runs in the core, periods, metrics and rows alike, when the
@@ -17,6 +19,7 @@ motion depends on time alone and reaches the core as an offset and a velocity pe
 
 from __future__ import annotations
 
+import math
 import os
 import weakref
 from typing import Any
@@ -25,20 +28,13 @@ import numpy as np
 
 from solver.geometry import Obstacle, Pairs
 from solver.kinematics import EndEffector, KinematicState
-from solver.person import PARTS, Motion
+from solver.person import Motion
 from solver.robot import RobotModel
 from solver.terms import (
-    Gaze,
+    TERM_CLASSES,
     Human,
-    JointLimits,
-    Manipulability,
-    ObstacleAvoidance,
     Period,
-    Relaxation,
-    SingularityGuard,
-    SpeedSeparation,
     Term,
-    Tracking,
 )
 from solver.terms.ssm import Separation
 from solver.trajectory import Trajectory
@@ -50,20 +46,31 @@ except ImportError:  # a source tree where `pip install -e .` has not built the 
 
 BACKENDS = ("auto", "compiled", "python")
 STATUSES = tuple(_core.STATUSES) if _core is not None else ()  # by the core's status codes
-# The terms core/terms mirrors, in the order core/controller.cpp stacks them.
-COMPILED_TERMS = (
-    Tracking,
-    JointLimits,
-    ObstacleAvoidance,
-    Relaxation,
-    Manipulability,
-    Gaze,
-    SingularityGuard,
-    SpeedSeparation,
-)
-SHAPES = {"sphere": 0.0, "capsule": 1.0, "box": 2.0}
-PART_VALUES = 11  # a part's row: a, b, radius, velocity, spread (core/terms/term.hpp)
-NO_OBSTACLES = np.zeros((0, 29))
+
+
+class Layout:
+    """An array the core exchanges, its fields found by name as core/layout.hpp declares them:
+    ``layout.index(name)`` (an index, or a slice of the flattened field) and ``layout.view(array, name)``."""
+
+    def __init__(self, fields: dict[str, tuple[int, tuple[int, ...]]]):
+        self.fields = fields
+        self.size = max((offset + math.prod(shape) for offset, shape in fields.values()), default=0)
+
+    def index(self, name: str) -> int | slice:
+        offset, shape = self.fields[name]
+        return offset if shape == () else slice(offset, offset + math.prod(shape))
+
+    def view(self, array: np.ndarray, name: str) -> np.ndarray:
+        offset, shape = self.fields[name]
+        return array[offset : offset + math.prod(shape)].reshape(shape)
+
+    def indices(self, names: tuple[str, ...]) -> np.ndarray:
+        """The offsets of the one-number fields ``names``, to read or write them in one step."""
+        return np.array([self.index(name) for name in names])
+
+
+if _core is not None:
+    OBSTACLE, PART, PAIR = Layout(_core.obstacle_fields()), Layout(_core.part_fields()), Layout(_core.pair_fields())
 
 _robots: weakref.WeakKeyDictionary[RobotModel, Any] = weakref.WeakKeyDictionary()
 
@@ -118,15 +125,21 @@ def live_loop(robot: RobotModel, dt: float, spin: float):
     return _core.LiveLoop(compiled_robot(robot), dt, spin)
 
 
-def parts_of(human: Human) -> np.ndarray:
-    """The person's figure as the core takes it (core/terms/term.hpp's Human::set_part): (P, 11)
-    rows of each part's a, b, radius, velocity and spread, where they are now (velocity and
-    spread 0 when not measured)."""
+def parts_of(human: Human | None) -> np.ndarray:
+    """The person's figure as the core takes it (Human::set_parts): a row of :data:`PART` per part
+    (its ends, radius, velocity and spread) where they are now (velocity and spread 0 when not
+    measured); no rows without a person."""
+    if human is None:
+        return np.zeros((0, PART.size))
     capsules = human.figure().capsules()
-    count = len(capsules)
-    velocity = np.zeros((count, 3)) if capsules.velocity is None else capsules.velocity
-    spread = np.zeros(count) if capsules.spread is None else capsules.spread
-    return np.hstack((capsules.ends.reshape(-1, 6), capsules.radius[:, None], velocity, spread[:, None]))
+    rows = np.zeros((len(capsules), PART.size))
+    rows[:, PART.index("a")], rows[:, PART.index("b")] = capsules.ends[:, 0], capsules.ends[:, 1]
+    rows[:, PART.index("radius")] = capsules.radius
+    if capsules.velocity is not None:
+        rows[:, PART.index("velocity")] = capsules.velocity
+    if capsules.spread is not None:
+        rows[:, PART.index("spread")] = capsules.spread
+    return rows
 
 
 def measured(human: Human | None) -> bool:
@@ -135,22 +148,34 @@ def measured(human: Human | None) -> bool:
 
 
 def packed(obstacles: list[Obstacle]) -> np.ndarray:
-    """The obstacles as the core takes them: one row of 29 numbers each (core/geometry.hpp)."""
-    if not obstacles:
-        return NO_OBSTACLES
-    rows = np.empty((len(obstacles), 29))
+    """The obstacles as the core takes them: a row of :data:`OBSTACLE` each, its fields the
+    obstacle's attributes of the same names (the shape by its code)."""
+    rows = np.zeros((len(obstacles), OBSTACLE.size))
     for row, o in zip(rows, obstacles):
-        row[0], row[7] = SHAPES[o.shape], o.radius
-        row[1:4], row[4:7], row[8:11], row[11:14], row[23:26], row[26:29] = (
-            o.a,
-            o.b,
-            o.center,
-            o.size,
-            o.velocity,
-            o.sweep,
-        )
-        row[14:23] = o.rotation.ravel()
+        for name in OBSTACLE.fields:
+            value = _core.SHAPES[o.shape] if name == "shape" else getattr(o, name)
+            row[OBSTACLE.index(name)] = value if np.ndim(value) == 0 else np.ravel(value)
     return rows
+
+
+def core_parameters(terms: dict[str, Term]):
+    """The core's parameters (``_core.Parameters``) from the values of ``terms``' built-in terms,
+    which declare every parameter; the core's fields carry the same names.
+
+    Raises:
+        ValueError: a value the core does not take (a parameter or a choice added in Python
+            only), named ``section.key``.
+    """
+    parameters = _core.Parameters()
+    for section, attribute in _core.SECTIONS.items():
+        fields = getattr(parameters, attribute)
+        for key, value in terms[section].values.items():
+            try:
+                setattr(fields, key, value)
+            except (AttributeError, TypeError, ValueError) as error:
+                field = f"{section}.{key}" if section else key
+                raise ValueError(f"{field}: not a value of the compiled core") from error
+    return parameters
 
 
 def compiled_trajectory(trajectory: Trajectory):
@@ -165,58 +190,47 @@ def compiled_trajectory(trajectory: Trajectory):
     )
 
 
-class LiveRow:
-    """The columns of a row of the compiled live loop, one per period (core/live_loop.hpp's LiveRow)."""
-
-    sequence, legs, running, t, leg_time, status, time_scale, solve_time_us, stopped, latched = range(10)
-    # m/m_max, gaze distance, view angle, min obstacle distance, deviation, separation, protective distance
-    metrics = slice(10, 17)
-    separation, protective, ssm_scale = 15, 16, 17
-    p_ee = slice(18, 21)
-    person_pair = slice(45, 51)  # the monitored closest pair's robot point, then person point
-    protective_stop = slice(51, 54)  # in a protective stop, the time clear, the resume scale
-    fixed = _core.LIVE_ROW_FIXED if _core is not None else 0  # then q (n), qd (n)
-
-    @classmethod
-    def q(cls, n: int) -> slice:
-        return slice(cls.fixed, cls.fixed + n)
-
-    @classmethod
-    def qd(cls, n: int) -> slice:
-        return slice(cls.fixed + n, cls.fixed + 2 * n)
+def live_row(live) -> Layout:
+    """The columns of the rows ``live`` (the core's LiveLoop) gives, one row per period."""
+    return Layout(live.row_fields())
 
 
 class Inputs:
-    """One controller's input array for the core's step and a view of each field in it
-    (core/bindings.cpp, period_of): rewritten every period, never reallocated."""
+    """One controller's input array for the core's step, a view of each of its fields by name
+    (core/layout.hpp's StepInputs): rewritten every period, never reallocated."""
 
-    def __init__(self, size: int, robot: RobotModel):
-        n, tasks = robot.nv, len(robot.ee_frames)
-        self.array = np.zeros(size)
-        self.q, self.previous_qd = self.array[:n], self.array[n : 2 * n]
-        # t, dt, duration, task scale, stopped periods, latched, forced, secondary, person, references
-        self.scalars = self.array[2 * n : 2 * n + 10]
-        self.eye, self.gaze = self.array[2 * n + 10 : 2 * n + 13], self.array[2 * n + 13 : 2 * n + 16]
-        start = 2 * n + 16
-        self.targets = self._poses(start, tasks)
-        self.references = self._poses(start + 12 * tasks, tasks)
-        # the person: the monitor's previous scale, the protective stop (in it, time clear, resume
-        # scale), velocities measured, part count, uncertainty; each part's 11 values
-        # (core/bindings.cpp, read_person)
-        start += 24 * tasks
-        self.person = self.array[start : start + 7]
-        self.parts = self.array[start + 7 : start + 7 + PART_VALUES * len(PARTS)].reshape(len(PARTS), PART_VALUES)
-        assert start + 7 + PART_VALUES * len(PARTS) == size, "the core lays its inputs out otherwise"
+    SCALARS = (
+        "t",
+        "dt",
+        "duration",
+        "task_scale",
+        "stopped_periods",
+        "latched",
+        "force_relaxation",
+        "secondary",
+        "has_human",
+        "has_references",
+        "previous_ssm_scale",
+        "protective",
+        "clear_time",
+        "resume_scale",
+    )
+    PERSON = ("measured", "part_count", "uncertainty")
 
-    def _poses(self, start: int, tasks: int) -> tuple[np.ndarray, np.ndarray]:
-        positions = self.array[start : start + 3 * tasks].reshape(tasks, 3)
-        return positions, self.array[start + 3 * tasks : start + 12 * tasks].reshape(tasks, 3, 3)
+    def __init__(self, layout: Layout):
+        self.array = np.zeros(layout.size)
+        view = lambda name: layout.view(self.array, name)  # noqa: E731
+        self.q, self.previous_qd, self.eye, self.gaze = view("q"), view("previous_qd"), view("eye"), view("gaze")
+        self.targets = view("target_positions"), view("target_rotations")
+        self.references = view("reference_positions"), view("reference_rotations")
+        self.parts = view("parts")
+        self.scalars, self.person = layout.indices(self.SCALARS), layout.indices(self.PERSON)
 
     def fill(self, controller, q, period: Period) -> None:
         self.q[:] = q
         self.previous_qd[:] = controller.previous_qd
         human = period.human
-        self.scalars[:] = (
+        self.array[self.scalars] = (
             period.t,
             period.dt,
             period.duration,
@@ -227,8 +241,6 @@ class Inputs:
             period.secondary,
             human is not None,
             bool(period.references),
-        )
-        self.person[:4] = (
             controller.previous_ssm_scale,
             controller.protective,
             controller.clear_time,
@@ -238,7 +250,7 @@ class Inputs:
             self.eye[:], self.gaze[:] = human.eye, human.gaze
             parts = parts_of(human)
             self.parts[: len(parts)] = parts
-            self.person[4:] = measured(human), len(parts), human.uncertainty
+            self.array[self.person] = measured(human), len(parts), human.uncertainty
         for (positions, rotations), poses in (
             (self.targets, (period.target, *period.other_targets)),
             (self.references, period.references),
@@ -246,34 +258,9 @@ class Inputs:
             for k, pose in enumerate(poses):
                 positions[k], rotations[k] = pose.translation, pose.rotation
 
-
-class Outputs:
-    """Where the core's step writes each output in its one array (core/bindings.cpp, write_outputs)."""
-
-    def __init__(self, robot: RobotModel):
-        n, tasks, bodies = robot.nv, len(robot.ee_frames), len(robot.capsules)
-        self.shapes = {
-            "qd": (n,),
-            "scale": (),
-            "m": (),
-            "positions": (tasks, 3),
-            "rotations": (3 * tasks, 3),
-            "J": (6 * tasks, n),
-            "J_world": (6, n),
-            "ends": (bodies, 2, 3),
-            "gaze": (4,),
-            "ssm_scale": (),
-            "protective": (3,),
-        }
-        self.slices, start = {}, 0
-        for name, shape in self.shapes.items():
-            size = int(np.prod(shape))
-            self.slices[name] = slice(start, start + size)
-            start += size
-        self.pairs = start  # then 12 numbers per pair, then 14 + n per monitored pair
-
-    def views(self, out: np.ndarray) -> dict[str, Any]:
-        return {name: out[self.slices[name]].reshape(shape) for name, shape in self.shapes.items()}
+    @property
+    def part_count(self) -> int:
+        return int(self.array[self.person[1]])
 
 
 class CompiledState(KinematicState):
@@ -282,14 +269,14 @@ class CompiledState(KinematicState):
     def __init__(self, robot: RobotModel, q: np.ndarray, views: dict[str, Any]):
         self.robot = robot
         self.q = q
-        positions, rotations, J = views["positions"], views["rotations"], views["J"]
+        positions, rotations, J = views["ee_position"], views["ee_rotation"], views["J"]
         self.end_effectors = [
-            EndEffector(positions[k], rotations[3 * k : 3 * k + 3], J[6 * k : 6 * k + 6]) for k in range(len(positions))
+            EndEffector(positions[k], rotations[k], J[6 * k : 6 * k + 6]) for k in range(len(positions))
         ]
         first = self.end_effectors[0]
         self.p_ee, self.R_ee, self.J = first.p, first.R, first.J
         self._J_world = views["J_world"]
-        self.capsule_ends = views["ends"]
+        self.capsule_ends = views["capsule_ends"]
         self.capsule_a, self.capsule_b = self.capsule_ends[:, 0], self.capsule_ends[:, 1]
         self._m = float(views["m"])
 
@@ -299,9 +286,10 @@ class CompiledState(KinematicState):
 
 
 def _pairs(rows: np.ndarray) -> Pairs:
-    """Pairs from the core's 12 numbers per pair: body, obstacle, distance, p_robot, p_obstacle, normal."""
-    index = rows[:, :2].astype(np.intp)
-    return Pairs(index[:, 0], index[:, 1], rows[:, 2], rows[:, 3:6], rows[:, 6:9], rows[:, 9:12])
+    """Pairs from the core's rows of :data:`PAIR`."""
+    column = lambda name: rows[:, PAIR.index(name)]  # noqa: E731
+    body, obstacle = column("body").astype(np.intp), column("obstacle").astype(np.intp)
+    return Pairs(body, obstacle, column("distance"), column("p_robot"), column("p_obstacle"), column("normal"))
 
 
 class CompiledPeriod:
@@ -317,24 +305,23 @@ class CompiledPeriod:
     def __init__(self, robot: RobotModel):
         self.robot = robot
         self.core = _core.Controller(compiled_robot(robot))
-        self.inputs = Inputs(self.core.input_size(), robot)
-        self.outputs = Outputs(robot)
+        self.inputs = Inputs(Layout(self.core.input_fields()))
+        self.outputs = Layout(self.core.output_fields())
+        self.monitored = Layout(self.core.monitored_fields())
         self._pushed: dict[str, dict] = {}
 
     def covers(self, terms: dict[str, Term], period: Period) -> bool:
-        """Whether the core can run this period: the terms of :data:`COMPILED_TERMS` come in that
-        order with values the core knows, every other term is switched off, and the period gives
-        r(t) of every end effector or of none."""
+        """Whether the core can run this period: the built-in terms come in the core's order
+        (``_core.SECTIONS``) with values the core knows, every other term is switched off, and the
+        period gives r(t) of every end effector or of none."""
         mirrored = []
-        for term in terms.values():
-            if type(term) in COMPILED_TERMS:
-                mirrored.append(type(term))
+        for section, term in terms.items():
+            if type(term) in TERM_CLASSES:
+                mirrored.append(section)
             elif term.values.get("enabled") is not False:
                 return False
         return (
-            tuple(mirrored) == COMPILED_TERMS
-            and len(period.references) in (0, period.tasks)
-            and self._configured(terms)
+            mirrored == list(_core.SECTIONS) and len(period.references) in (0, period.tasks) and self._configured(terms)
         )
 
     def covers_run(self, terms: dict[str, Term], first: Period) -> bool:
@@ -367,26 +354,23 @@ class CompiledPeriod:
             has_human=human is not None,
             eye=np.zeros(3) if human is None else human.eye,
             gaze=np.ones(3) if human is None else human.gaze,
-            parts=np.zeros((0, PART_VALUES)) if human is None else parts_of(human),
+            parts=parts_of(human),
             measured=motion is not None,
             offsets=still if motion is None else np.array([motion.offset(t) for t in times]),
             velocities=still if motion is None else np.array([motion.velocity(t) for t in times]),
         )
 
     def _configured(self, terms: dict[str, Term]) -> bool:
-        """Pushes the values replaced since the last period; False while one is a parameter or a
-        choice the core does not know (added to a term in Python only): the period runs in Python."""
-        changed = {
-            section: term.values
-            for section, term in terms.items()
-            if type(term) in COMPILED_TERMS and self._pushed.get(section) is not term.values
-        }
-        if changed:
+        """Pushes the parameters when a term's values were replaced since the last period; False
+        while one is a parameter or a choice the core does not know (added to a term in Python
+        only): the period runs in Python."""
+        values = {section: terms[section].values for section in _core.SECTIONS}
+        if any(self._pushed.get(section) is not v for section, v in values.items()):
             try:
-                self.core.configure(changed)
+                self.core.configure(core_parameters(terms))
             except ValueError:
                 return False
-            self._pushed.update(changed)
+            self._pushed = values
         return True
 
     def _fill(self, controller, q, period: Period) -> np.ndarray:
@@ -397,37 +381,41 @@ class CompiledPeriod:
     def step(self, controller, q, period: Period) -> tuple[np.ndarray, str, KinematicState, dict, float]:
         """One period as ``controller.step`` computes it: (qd, status, state, info, time scale).
 
-        Updates the controller's previous command, monitor scale, stopped-period count and latch.
+        Updates the controller's previous command, monitor scale, stopped-period count, latch and
+        protective stop.
         """
         obstacles = self._fill(controller, q, period)
-        parts = int(self.inputs.person[5]) if period.human is not None else 0
-        bodies, n = len(self.robot.capsules), self.robot.nv
-        out = np.empty(self.outputs.pairs + 12 * bodies * (len(obstacles) + parts) + (14 + n) * bodies * parts)
+        parts = self.inputs.part_count if period.human is not None else 0
+        bodies = len(self.robot.capsules)
+        pairs_room = PAIR.size * bodies * (len(obstacles) + parts) + self.monitored.size * bodies * parts
+        out = np.empty(self.outputs.size + pairs_room)
         status, stopped, latched, pairs, gaze, clipped, monitored = self.core.step(self.inputs.array, obstacles, out)
-        views = self.outputs.views(out)
+        views = {name: self.outputs.view(out, name) for name in self.outputs.fields}
         qd = views["qd"]
         controller.previous_qd, controller.stopped_periods, controller.latched = qd, stopped, latched
         controller.previous_ssm_scale = float(views["ssm_scale"])
-        protective, clear_time, resume_scale = views["protective"]
-        controller.protective, controller.clear_time = bool(protective), float(clear_time)
-        controller.resume_scale = float(resume_scale)
+        controller.protective, controller.clear_time = bool(views["protective"]), float(views["clear_time"])
+        controller.resume_scale = float(views["resume_scale"])
         info: dict[str, Any] = {}
-        start = self.outputs.pairs
+        start = self.outputs.size
         if pairs >= 0:
-            info["pairs"] = _pairs(out[start : start + 12 * pairs].reshape(pairs, 12))
-            start += 12 * pairs
+            info["pairs"] = _pairs(out[start : start + PAIR.size * pairs].reshape(pairs, PAIR.size))
+            start += PAIR.size * pairs
         if monitored >= 0:
-            rows = out[start : start + (14 + n) * monitored].reshape(monitored, 14 + n)
-            watch = _pairs(rows[:, :12])
+            rows = out[start : start + self.monitored.size * monitored].reshape(monitored, self.monitored.size)
+            column = lambda name: rows[:, self.monitored.index(name)]  # noqa: E731
+            watch = _pairs(column("pair"))
             closest = int(np.argmin(watch.distance))
             estimated = period.human.uncertainty
-            info["separation"] = Separation(watch, rows[:, 12], rows[:, 13], rows[:, 14:], closest, estimated)
+            info["separation"] = Separation(
+                watch, column("human_speed"), column("allowed"), column("row"), closest, estimated
+            )
         if gaze:
-            info["gaze_point"], info["gaze_distance"] = views["gaze"][:3], float(views["gaze"][3])
+            info["gaze_point"], info["gaze_distance"] = views["gaze_point"], float(views["gaze_distance"])
         if clipped >= 0:
             info["hessian_clipped"] = clipped
         state = CompiledState(self.robot, np.array(q, float), views)
-        return qd, status, state, info, float(views["scale"])
+        return qd, status, state, info, float(views["time_scale"])
 
     def assemble(self, controller, q, period: Period, rung: int = 0) -> dict[str, np.ndarray] | None:
         """For tests: the QP of fallback rung ``rung`` (0: the period itself) as the core stacks it,

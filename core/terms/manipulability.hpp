@@ -4,7 +4,7 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "gaze.hpp"
+#include "human.hpp"
 
 namespace cobot {
 

@@ -30,7 +30,7 @@ class Relaxation : public Term {
  public:
   // The cap on the slack weight, times q_weight: above it ProxQP stalls and the box already pins δ.
   static constexpr double kStiffWeight = 1e4;
-  // Forced on by the fallback ladder (docs/method.md §8): a bound that never binds.
+  // Forced on by the fallback ladder (docs/method.md §12): a bound that never binds.
   static constexpr double kFallbackBound = 1e3;  // [m/s, rad/s]
 
   explicit Relaxation(const Robot& robot);

@@ -1,4 +1,4 @@
-// The singularity guard (docs/method.md §10), as solver/terms/singularity.py: not a QP term,
+// The singularity guard (docs/method.md §11), as solver/terms/singularity.py: not a QP term,
 // it scales the pace at which the caller advances along the trajectory, from 1 at m_slow down
 // to 0 at m_stop (normalised manipulability), with the quintic of §5.
 #pragma once

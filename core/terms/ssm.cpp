@@ -1,6 +1,6 @@
 #include "ssm.hpp"
 
-#include "obstacles.hpp"
+#include "collision.hpp"
 #include "tracking.hpp"
 
 namespace cobot {

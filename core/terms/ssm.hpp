@@ -1,5 +1,5 @@
 // Speed and separation monitoring (ISO/TS 15066): keep the robot far enough from the person to
-// stop in time (docs/method.md §12), as solver/terms/ssm.py.
+// stop in time (docs/method.md §10), as solver/terms/ssm.py.
 //
 // Every period, for every pair of a robot capsule and a part of the person's body (where the
 // person is now), with d the pair's distance, n its unit normal from the robot to the person and
@@ -17,20 +17,20 @@ namespace cobot {
 struct SpeedSeparationParameters {
   bool enabled = false;
   double human_speed = 1.6;    // v_h when the person's velocity is not measured [m/s]
-  double reaction_time = 0.1;  // T_r; also the person's prediction horizon (docs/method.md §11) [s]
+  double reaction_time = 0.1;  // T_r; also the person's prediction horizon (docs/method.md §9) [s]
   double deceleration = 2.0;   // a: the robot's braking at a point [m/s²]
   double intrusion = 0.0;      // C [m]
   double uncertainty = 0.05;   // Z [m]
 };
 
 // v_max(d) ≥ 0: the robot speed toward the person at which S_p = d, 0 where even v_r = 0 gives
-// S_p ≥ d (docs/method.md §12).
-// ``estimated`` is the estimate's position uncertainty, added to Z [m] (docs/method.md §12.2).
+// S_p ≥ d (docs/method.md §10).
+// ``estimated`` is the estimate's position uncertainty, added to Z [m] (docs/method.md §10.2).
 double allowed_speed(double distance, double human_speed, const SpeedSeparationParameters& values,
                      double estimated = 0.0);
 
 // S_p = v_h·(T_r + v_r/a) + v_r·T_r + v_r²/(2a) + C + Z [m], with v_r clipped at 0 (moving away
-// counts as still) (docs/method.md §12).
+// counts as still) (docs/method.md §10).
 double protective_distance(double v_r, double v_h, const SpeedSeparationParameters& values, double estimated = 0.0);
 
 // The robot and the person at one configuration (solver/terms/ssm.py's Separation): every
@@ -44,7 +44,7 @@ struct Separation {
   double estimated = 0.0;  // the person's position uncertainty added to Z [m]
 
   // min over pairs of d − S_p(v_r = 0) [m]: ≤ 0 while the person is inside the keep-out
-  // distance (docs/method.md §12.1).
+  // distance (docs/method.md §10.1).
   double clearance(const SpeedSeparationParameters& values) const;
 };
 
@@ -69,7 +69,7 @@ class SpeedSeparation : public Term {
   // protective stop's clearance without monitoring); valid until the next call or period.
   const Pairs& pairs(const KinematicState& state, const Robot& robot, const Human& human);
   // The factor s ∈ [0, 1] on the task and the trajectory's clock, from ``previous``, the last
-  // period's s (docs/method.md §12).
+  // period's s (docs/method.md §10).
   double time_scale(const Separation& watch, const KinematicState& state, const Period& period, double previous);
 
   Rows prepare(TermContext& context, const Period& period) override;

@@ -9,7 +9,7 @@
 
 namespace cobot {
 
-// The person: eyes, gaze, body and velocity (docs/method.md §7, §11, §12; solver/terms/base.py's Human).
+// The person: eyes, gaze, body and velocity (docs/method.md §7, §9, §10; solver/terms/base.py's Human).
 struct Human {
   static constexpr int kMaxParts = 9;  // the body's parts (solver/person.py's PARTS)
 
@@ -25,17 +25,21 @@ struct Human {
   // speeds ½‖v_b − v_a‖ [m/s] (solver/person.py's Capsules), when measured.
   Eigen::Matrix<double, 3, kMaxParts> part_velocity = Eigen::Matrix<double, 3, kMaxParts>::Zero();
   Eigen::Matrix<double, kMaxParts, 1> part_spread = Eigen::Matrix<double, kMaxParts, 1>::Zero();
-  double uncertainty = 0.0;  // the estimate's position uncertainty added to Z [m] (docs/method.md §12.2)
+  double uncertainty = 0.0;  // the estimate's position uncertainty added to Z [m] (docs/method.md §10.2)
 
-  // A part's row as solver/compiled.py's parts_of packs it: a (3), b (3), radius, velocity (3),
-  // spread: kPartValues numbers.
-  static constexpr int kPartValues = 11;
-  void set_part(int k, const double* row) {
-    part_a.col(k) = Eigen::Map<const Vector3>(row);
-    part_b.col(k) = Eigen::Map<const Vector3>(row + 3);
-    part_radius[k] = row[6];
-    part_velocity.col(k) = Eigen::Map<const Vector3>(row + 7);
-    part_spread[k] = row[10];
+  // The parts from ``rows``, one part_row() each; raises InvalidInput for more than kMaxParts.
+  void set_parts(const Eigen::Ref<const Matrix>& rows) {
+    const PartRow& f = part_row();
+    require(rows.cols() == f.layout.size() && rows.rows() <= kMaxParts,
+            "parts must be (P, part_row().layout.size()), P ≤ 9");
+    parts = static_cast<int>(rows.rows());
+    for (int k = 0; k < parts; ++k) {
+      part_a.col(k) = rows.row(k).segment<3>(f.a).transpose();
+      part_b.col(k) = rows.row(k).segment<3>(f.b).transpose();
+      part_radius[k] = rows(k, f.radius);
+      part_velocity.col(k) = rows.row(k).segment<3>(f.velocity).transpose();
+      part_spread[k] = rows(k, f.spread);
+    }
   }
 
   // Every part moving at ``velocity`` [m/s] (a person translating as a whole), measured.

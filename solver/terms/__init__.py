@@ -1,10 +1,10 @@
 """Every term of docs/method.md, each behind the :class:`Term` interface."""
 
 from solver.terms.base import Human, Period, Term
-from solver.terms.gaze import Gaze
+from solver.terms.collision import CollisionAvoidance
+from solver.terms.human import HumanAwareness
 from solver.terms.joint_limits import JointLimits
 from solver.terms.manipulability import Manipulability
-from solver.terms.obstacles import ObstacleAvoidance
 from solver.terms.relaxation import Relaxation
 from solver.terms.singularity import SingularityGuard
 from solver.terms.ssm import SpeedSeparation
@@ -13,21 +13,21 @@ from solver.terms.tracking import Tracking
 TERM_CLASSES = (
     Tracking,
     JointLimits,
-    ObstacleAvoidance,
+    CollisionAvoidance,
     Relaxation,
     Manipulability,
-    Gaze,
+    HumanAwareness,
     SingularityGuard,
     SpeedSeparation,
 )
 
 __all__ = [
     "TERM_CLASSES",
-    "Gaze",
+    "HumanAwareness",
     "Human",
     "JointLimits",
     "Manipulability",
-    "ObstacleAvoidance",
+    "CollisionAvoidance",
     "Period",
     "Relaxation",
     "SingularityGuard",

@@ -17,7 +17,7 @@ from solver.qp import Layout, QpBlock
 
 @dataclass
 class Human:
-    """The person: eyes, gaze, body and velocity (docs/method.md §7, §11, §12).
+    """The person: eyes, gaze, body and velocity (docs/method.md §7, §9, §10).
 
     Attributes:
         eye: G1, the eyes [m].
@@ -29,7 +29,7 @@ class Human:
             takes the person as still and speed and separation monitoring assumes
             ``ssm.human_speed`` toward the robot.
         uncertainty: how far the person may be from where the data puts them [m] (the
-            estimate's, docs/method.md §12.2), added to speed and separation monitoring's Z.
+            estimate's, docs/method.md §10.2), added to speed and separation monitoring's Z.
     """
 
     eye: np.ndarray
@@ -64,18 +64,18 @@ class Period:
         obstacles: the obstacles now.
         human: the person, or None.
         q_weight: the joint-velocity cost weight (Q = q_weight·I).
-        force_relaxation: set by the fallback ladder (docs/method.md §8).
+        force_relaxation: set by the fallback ladder (docs/method.md §12).
         secondary: False when the fallback ladder has dropped the secondary objectives.
         other_targets: r(t + T) of the robot's other end effectors (``robot.ee_frames[1:]``).
         task_scale: factor on ṙ, lowered by the fallback ladder and the singularity guard
-            (docs/method.md §8, §10).
+            (docs/method.md §12, §11).
         qd_lower, qd_upper: the period's box on qd (joint limits and acceleration), set by the
             controller once per period.
         qd_previous: the command of the previous period [rad/s], set by the controller.
         references: r(t) of every end effector, in the order of ``robot.ee_frames`` (empty when
             the caller does not know it; relaxation's return then keeps its envelope only).
         separation: the robot and the person for speed and separation monitoring
-            (:class:`solver.terms.ssm.Separation`, docs/method.md §12), set by the controller;
+            (:class:`solver.terms.ssm.Separation`, docs/method.md §10), set by the controller;
             None while monitoring is off or there is no person.
     """
 

@@ -10,7 +10,7 @@ from solver.qp import Layout, QpBlock
 from solver.terms.base import Period, Term
 from solver.terms.tracking import held_slack, task_rows
 
-# When the fallback ladder forces relaxation on (docs/method.md §8) the arm tracks in the
+# When the fallback ladder forces relaxation on (docs/method.md §12) the arm tracks in the
 # least-squares sense: a weight that still dwarfs Q = q_weight·I, and a bound that
 # never binds. (Q_high = 1e8 with unbounded slacks stalls ProxQP.)
 STIFF_WEIGHT = 1e4

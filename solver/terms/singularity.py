@@ -1,4 +1,4 @@
-"""The singularity guard: slow the task down before the Jacobian loses rank (docs/method.md §10).
+"""The singularity guard: slow the task down before the Jacobian loses rank (docs/method.md §11).
 
 Not a QP term: it scales the pace at which the caller advances along the trajectory, from 1
 at ``m_slow`` down to 0 at ``m_stop`` (normalised manipulability m/m_max), with the quintic

@@ -1,5 +1,5 @@
 """Speed and separation monitoring (ISO/TS 15066): keep the robot far enough from the person to
-stop in time (docs/method.md §12).
+stop in time (docs/method.md §10).
 
 Every period, for every pair of a robot capsule and a part of the person's body (where the
 person is now), with d the pair's distance, n its unit normal from the robot to the person and
@@ -21,7 +21,7 @@ from solver.kinematics import KinematicState
 from solver.params import Parameter
 from solver.qp import Layout, QpBlock
 from solver.terms.base import Human, Period, Term
-from solver.terms.obstacles import approach_rows
+from solver.terms.collision import approach_rows
 from solver.terms.tracking import held_slack, task_rows
 
 HEADROOM = 0.9  # the task's own approach speed stays within this fraction of v_max; the rows keep the rest
@@ -33,14 +33,14 @@ def protective_distance(
     v_r: np.ndarray | float, v_h: np.ndarray | float, values: dict[str, Any], estimated: float = 0.0
 ) -> np.ndarray:
     """S_p = v_h·(T_r + v_r/a) + v_r·T_r + v_r²/(2a) + C + Z [m], with v_r clipped at 0 (moving away
-    counts as still) (docs/method.md §12).
+    counts as still) (docs/method.md §10).
 
     Args:
         v_r: the robot's speed toward the person [m/s].
         v_h: the person's speed toward the robot [m/s].
         values: the ``ssm`` section (``reaction_time`` T_r, ``deceleration`` a, ``intrusion`` C,
             ``uncertainty`` Z).
-        estimated: the estimate's own position uncertainty, added to Z [m] (docs/method.md §12.2).
+        estimated: the estimate's own position uncertainty, added to Z [m] (docs/method.md §10.2).
     """
     v_r = np.maximum(v_r, 0.0)
     t_r, a = values["reaction_time"], values["deceleration"]
@@ -51,7 +51,7 @@ def protective_distance(
 def allowed_speed(distance: np.ndarray, v_h: np.ndarray, values: dict[str, Any], estimated: float = 0.0) -> np.ndarray:
     """v_max(d) ≥ 0: the robot speed toward the person at which S_p = d, the root of
     v²/(2a) + v·(T_r + v_h/a) + (v_h·T_r + C + Z − d) = 0; 0 where even v_r = 0 gives S_p ≥ d
-    (docs/method.md §12); ``estimated`` is added to Z as in :func:`protective_distance`."""
+    (docs/method.md §10); ``estimated`` is added to Z as in :func:`protective_distance`."""
     t_r, a = values["reaction_time"], values["deceleration"]
     b = t_r + v_h / a
     margin = distance - v_h * t_r - values["intrusion"] - values["uncertainty"] - estimated  # d − S_p(0)
@@ -63,7 +63,7 @@ def allowed_speed(distance: np.ndarray, v_h: np.ndarray, values: dict[str, Any],
 
 @dataclass
 class Separation:
-    """The robot and the person at one configuration (docs/method.md §12).
+    """The robot and the person at one configuration (docs/method.md §10).
 
     Attributes:
         pairs: every (robot capsule, body part) pair: ``pairs.obstacle`` indexes the parts of
@@ -99,7 +99,7 @@ class Separation:
 
     def keep_out(self, values: dict[str, Any]) -> np.ndarray:
         """(P,) how much farther each pair is than S_p at rest, d − S_p(v_r = 0) [m]: the person is
-        inside the keep-out distance where one is ≤ 0 (docs/method.md §12.1)."""
+        inside the keep-out distance where one is ≤ 0 (docs/method.md §10.1)."""
         return self.pairs.distance - protective_distance(0.0, self.human_speed, values, self.estimated)
 
 
@@ -148,13 +148,13 @@ class SpeedSeparation(Term):
 
     def monitor(self, state: KinematicState, period: Period) -> Separation | None:
         """This period's separation, or None when monitoring is off, there is no person, or the
-        kinematics are not finite (a joint without a reading: the period brakes, docs/method.md §8)."""
+        kinematics are not finite (a joint without a reading: the period brakes, docs/method.md §12)."""
         if not self.values["enabled"] or period.human is None or not np.isfinite(state.capsule_ends).all():
             return None
         return separation(state, period.human, self.values)
 
     def time_scale(self, watch: Separation, state: KinematicState, period: Period, previous: float) -> float:
-        """The factor s ∈ [0, 1] on the task and the trajectory's clock (docs/method.md §12).
+        """The factor s ∈ [0, 1] on the task and the trajectory's clock (docs/method.md §10).
 
         With qd_t = J⁺(ṙ − h) the least-norm joint velocity of the path's own motion (h: the slack that
         holds today's deviation, docs/method.md §5.1), each pair's approach

@@ -1,4 +1,4 @@
-"""Human awareness: keep the end effector near the person's gaze or in their view cone (docs/method.md §7, §13)."""
+"""Human awareness: keep the end effector near the person's gaze or in their view cone (docs/method.md §7, §8)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from solver.terms.base import Period, Term
 SLACK_BOUND = 1e3  # δ_h⁺ [m]: loose, the slack's cost keeps it small
 
 
-class Gaze(Term):
+class HumanAwareness(Term):
     """Linear: cost β δ_h, T ∇d_hᵀ qd − δ_h ≤ 0. Quadratic: cost ½ β δ_h², T ∇d_hᵀ qd − δ_h = −d_h."""
 
     section = "human"

@@ -1,4 +1,4 @@
-// Obstacle avoidance: the distance damper (docs/method.md §4), as solver/terms/obstacles.py.
+// Collision avoidance: the distance damper (docs/method.md §4), as solver/terms/collision.py.
 #pragma once
 
 #include "term.hpp"
@@ -21,7 +21,7 @@ void approach_rows(const KinematicState& state, const Robot& robot, const Pairs&
   }
 }
 
-struct ObstacleParameters {
+struct CollisionParameters {
   bool enabled = true;
   double d_i = 0.15;  // influence distance [m]
   double d_s = 0.05;  // security distance [m]
@@ -29,9 +29,9 @@ struct ObstacleParameters {
 };
 
 // nᵀ J_p(q, p1) qd ≤ ξ (d − d_s)/(d_i − d_s) + nᵀ v_2 for every pair within d_i.
-class ObstacleAvoidance : public Term {
+class CollisionAvoidance : public Term {
  public:
-  ObstacleParameters values;
+  CollisionParameters values;
 
   Rows prepare(TermContext& context, const Period& period) override;
   bool block(TermContext& context, const Period& period, QpBlock& block) override;

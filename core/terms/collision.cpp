@@ -1,10 +1,10 @@
-#include "obstacles.hpp"
+#include "collision.hpp"
 
 namespace cobot {
 
-bool ObstacleAvoidance::active(const Period& period) const { return values.enabled && period.obstacles->count > 0; }
+bool CollisionAvoidance::active(const Period& period) const { return values.enabled && period.obstacles->count > 0; }
 
-Rows ObstacleAvoidance::prepare(TermContext& context, const Period& period) {
+Rows CollisionAvoidance::prepare(TermContext& context, const Period& period) {
   if (!active(period)) return {};
   const KinematicState& state = context.state;
   capsule_pairs(state.capsule_a, state.capsule_b, context.kinematics.robot().description().capsule_radii,
@@ -12,7 +12,7 @@ Rows ObstacleAvoidance::prepare(TermContext& context, const Period& period) {
   return {0, pairs_.count};
 }
 
-bool ObstacleAvoidance::block(TermContext& context, const Period& period, QpBlock& block) {
+bool CollisionAvoidance::block(TermContext& context, const Period& period, QpBlock& block) {
   if (!active(period)) return true;
   block.info.pairs = &pairs_;
   approach_rows(context.state, context.kinematics.robot(), pairs_, block.C(Column::qd));

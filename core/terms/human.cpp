@@ -1,19 +1,21 @@
-#include "gaze.hpp"
+#include "human.hpp"
 
 namespace cobot {
 
-bool Gaze::active(const Period& period) const { return values.beta > 0 && period.human != nullptr && period.secondary; }
+bool HumanAwareness::active(const Period& period) const {
+  return values.beta > 0 && period.human != nullptr && period.secondary;
+}
 
-void Gaze::reserve(const Period& period, Layout& layout) const {
+void HumanAwareness::reserve(const Period& period, Layout& layout) const {
   if (active(period)) layout.add(Column::gaze, 1);
 }
 
-Rows Gaze::prepare(TermContext&, const Period& period) {
+Rows HumanAwareness::prepare(TermContext&, const Period& period) {
   if (!active(period)) return {};
   return values.approach == Approach::linear ? Rows{0, 1} : Rows{1, 0};
 }
 
-bool Gaze::block(TermContext& context, const Period& period, QpBlock& block) {
+bool HumanAwareness::block(TermContext& context, const Period& period, QpBlock& block) {
   if (!active(period)) return true;
   const KinematicState& state = context.state;
   const GazePoint gaze = closest_gaze_point(state.ee_position.col(0), period.human->eye, period.human->gaze,

@@ -1,4 +1,4 @@
-"""Obstacle avoidance: the distance damper (docs/method.md §4)."""
+"""Collision avoidance: the distance damper (docs/method.md §4)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def approach_rows(state: KinematicState, pairs: Pairs) -> np.ndarray:
     return np.einsum("pi,pin->pn", pairs.normal, state.point_jacobians(joints, pairs.p_robot))
 
 
-class ObstacleAvoidance(Term):
+class CollisionAvoidance(Term):
     """nᵀ J_p(q, p1) qd ≤ ξ (d − d_s)/(d_i − d_s) + nᵀ v_2 for every pair within d_i."""
 
     section = "collision"
