@@ -4,10 +4,18 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 STAMP := $(VENV)/.installed
 
+# The core compiles into build/ against the build requirements installed in .venv (no build
+# isolation): a change to core/ then recompiles only what changed, and the tests build the C++
+# example (examples/) and the wheel in the same tree.
+INSTALL := $(VENV)/bin/pip install --quiet --no-build-isolation -Cbuild-dir=build
+
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet -e '.[dev]'
+	$(VENV)/bin/python -c 'import tomllib; print(*tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"], sep="\n")' \
+		> $(VENV)/build-requirements.txt
+	$(VENV)/bin/pip install --quiet -r $(VENV)/build-requirements.txt 'cmake>=3.22' ninja
+	$(INSTALL) -e '.[dev]'
 	touch $(STAMP)
 
 # The benchmark's peers: pink in .venv (the bench extra); PlaCo, which pins an older Pinocchio
@@ -19,7 +27,7 @@ BENCH_STAMP := $(VENV)/.installed-bench
 BENCH_ARGS ?=
 
 $(BENCH_STAMP): $(STAMP)
-	$(VENV)/bin/pip install --quiet -e '.[dev,bench]'
+	$(INSTALL) -e '.[dev,bench]'
 	touch $(BENCH_STAMP)
 
 $(PEERS_STAMP):
@@ -45,7 +53,7 @@ check: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/clang-format --dry-run --Werror core/*.cpp core/*.hpp core/terms/*.cpp core/terms/*.hpp
+	$(VENV)/bin/clang-format --dry-run --Werror core/*.cpp core/*.hpp core/terms/*.cpp core/terms/*.hpp core/python/*.cpp core/python/*.hpp examples/*.cpp
 
 bench: $(BENCH_STAMP) $(PEERS_STAMP)
 	$(VENV)/bin/python -m solver bench $(BENCH_ARGS)

@@ -10,12 +10,13 @@ from urllib.parse import quote
 
 import uvicorn
 
-from app.api import MAX_RUN_PERIODS, TokenCheck, create_api
-from app.compiled_loop import SPIN_SHARE, LiveLoop
-from app.limits import Limits
+from app.api import MAX_RUN_PERIODS, create_api
+from app.api.limits import Limits
 from app.loop import GIL_SWITCH_INTERVAL
 from app.origin import OriginPolicy
 from app.session import LIVE_RATE, TRACKER_NOISE, Session
+from app.switching_loop import SPIN_SHARE, SwitchingLoop
+from app.token_check import TokenCheck
 from app.tuning import Tuner
 from solver import scenario
 from solver.errors import CobotError
@@ -46,6 +47,13 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         metavar="HZ",
         help=f"the control loop's rate, {LIVE_RATE[0]:g} to {LIVE_RATE[1]:g} Hz (default: the scenario's 1/dt,"
         " 100 Hz for every shipped one)",
+    )
+    parser.add_argument(
+        "--plant",
+        choices=scenario.PLANTS,
+        default=None,
+        help="what the commands drive: the kinematic robot or a simulated arm with mass, servos and"
+        " contacts (default: the scenario's plant, kinematic for the s scenarios)",
     )
     parser.add_argument(
         "--tracker-noise",
@@ -127,20 +135,22 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     try:
-        session = Session(scenario.read(args.scenario), rate=args.rate, tracker_noise=args.tracker_noise)
+        session = Session(
+            scenario.read(args.scenario), rate=args.rate, tracker_noise=args.tracker_noise, plant=args.plant
+        )
     except CobotError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     # The Python loop (a session the compiled one does not cover) shares the GIL with the servers'
     # threads: it gets the GIL back within 1 ms of asking rather than Python's default 5 ms.
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-    loop = LiveLoop(session, spin=None if args.loop_spin is None else args.loop_spin * 1e-6)
+    loop = SwitchingLoop(session, spin=None if args.loop_spin is None else args.loop_spin * 1e-6)
     tuner = Tuner(session)
     origins = OriginPolicy(args.host, args.allow_origin)
     view: dict = {}
 
     def start_view() -> None:
-        from app.viewer import Viewer
+        from app.view import Viewer
         from app.viser_guard import start_viser
 
         server = start_viser(args.host, args.viser_port, TokenCheck(args.token), origins)

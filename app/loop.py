@@ -44,7 +44,7 @@ class ControlLoop:
     time; held up longer, it drops the missed deadlines (an *overrun*) instead of bursting.
     A period that begins after the next one's deadline is *missed*.
 
-    It runs the sessions the compiled loop does not cover (app/compiled_loop.py).
+    It runs the sessions the compiled loop does not cover (app/switching_loop.py).
     """
 
     def __init__(self, session: Session):

@@ -26,7 +26,7 @@ import numpy as np
 from websockets.exceptions import ConnectionClosed, InvalidStatus, InvalidURI
 from websockets.sync.client import connect
 
-from app import person
+from app import person_pose
 from solver.errors import ScenarioError
 from solver.person import JOINTS
 from solver.recording import CLIPS, Recording, load_track
@@ -47,15 +47,15 @@ class Source:
         self.what = what
         yaw = math.radians(yaw_deg)
         if what == STILL:
-            # the eyes above the pelvis as a standing person's (app.person.STANDING)
+            # the eyes above the pelvis as a standing person's (app.person_pose.STANDING)
             eye = (
                 np.array(STILL_EYE, float)
                 if offset is None
-                else offset + np.array([0.0, 0.0, -person.STANDING["pelvis"][2]])
+                else offset + np.array([0.0, 0.0, -person_pose.STANDING["pelvis"][2]])
             )
             ahead = np.array([math.cos(yaw), math.sin(yaw), 0.0]) if yaw_deg else np.array(STILL_GAZE, float)
             pose = {"eye": eye.tolist(), "gaze": ahead.tolist()}
-            self.still = {**pose, "body": person.standing_body(pose)}
+            self.still = {**pose, "body": person_pose.standing_body(pose)}
             self.recording = None
             self.duration = math.inf
             return

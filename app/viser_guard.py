@@ -3,7 +3,7 @@
 Viser serves its page and its websocket on one port with the ``websockets`` server, and passes
 it one ``process_request`` hook (``viser/infra/_infra.py``) that sees every request, a page, a
 file or a websocket upgrade, before anything is sent. With a token, :func:`start_viser` puts
-the API's :class:`~app.api.TokenCheck` in front of that hook: a request without the token gets
+the API's :class:`~app.token_check.TokenCheck` in front of that hook: a request without the token gets
 401 (a websocket upgrade is refused at its handshake, so no scene message is ever sent), a valid
 ``?token=`` on a page gets the cookie and a redirect, and a request with the cookie (the page's
 websocket carries it) reaches Viser as before. No second port, no proxy. With or without a
@@ -24,8 +24,8 @@ import websockets.asyncio.server
 from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
 
-from app.api import Refusal, TokenCheck
 from app.origin import OriginPolicy
+from app.token_check import Refusal, TokenCheck
 
 if TYPE_CHECKING:
     import viser

@@ -28,9 +28,9 @@ import pinocchio as pin
 import proxsuite
 
 import solver.kinematics
-import solver.terms.gaze
+import solver.terms.collision
+import solver.terms.human
 import solver.terms.manipulability
-import solver.terms.obstacles
 from solver import runner, scenario
 from solver.controller import Controller
 from solver.kinematics import KinematicState, _gram_solve, manipulability_gradient, numeric_manipulability_gradient
@@ -74,6 +74,7 @@ TARGETS = {
     "added per obstacle beyond d_i [µs]": ("≤", 3.0),
     "600-period scenario [s]": ("<", 0.2),
     "s4-gaze run, 600 periods [ms]": ("≤", 30.0),
+    "s4-gaze on the MuJoCo plant / kinematic run": ("≤", 5.0),
     "end to end per period / PlaCo frame + manipulability": ("≤", 1.0),
 }
 S4 = "s4-gaze"  # the shipped scenario timed end to end (600 periods)
@@ -96,8 +97,8 @@ def bench_scenario(
         relaxed: relaxation on (docs/method.md §5) or strict tracking.
         spheres: sphere centres [m] (radius 5 cm); default the five of :data:`SPHERES`.
         body: the person has the nine-part :data:`BODY` (an obstacle for every robot capsule,
-            docs/method.md §11), not only the head sphere.
-        ssm: speed and separation monitoring on (docs/method.md §12).
+            docs/method.md §9), not only the head sphere.
+        ssm: speed and separation monitoring on (docs/method.md §10).
         manipulability: overrides of the manipulability section (``gradient``, ``order``).
     """
     q0 = np.array(BUILT_IN[robot].q_home)
@@ -170,14 +171,14 @@ def python_path():
 # The functions each phase of the Python period spends its time in, by where the controller finds them.
 PHASES = {
     "kinematics": [(KinematicState, "__init__")],
-    "distances": [(solver.terms.obstacles, "robot_pairs")],
+    "distances": [(solver.terms.collision, "robot_pairs")],
     "gradients": [
         (solver.kinematics, "_gram_solve"),
         (solver.kinematics, "manipulability_gradient"),
         (solver.terms.manipulability, "numeric_manipulability_gradient"),
         (solver.terms.manipulability, "manipulability_hessian"),
         (KinematicState, "point_jacobians"),
-        (solver.terms.gaze, "closest_gaze_point"),
+        (solver.terms.human, "closest_gaze_point"),
     ],
     "QP solve": [(QpSolver, "solve")],
 }
@@ -435,6 +436,9 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
             with python_path() if path == "python" else contextlib.nullcontext():
                 s4_s[path].append(run_s(s4))
                 s4_s[f"{path}, one period"].append(run_s(one_period(s4)))
+        plant = {**s4, "plant": {"kind": "mujoco"}}  # each period the controller, then 10 physics steps
+        s4_s["mujoco"].append(run_s(plant))
+        s4_s["mujoco, one period"].append(run_s(one_period(plant)))
     relaxed = float(np.median(samples["relaxed"]))
     pink_us = float(np.median(samples["pink"])) if samples["pink"] else None
     split = clock.medians()
@@ -472,11 +476,20 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
     s4_ms = {path: float(np.median(times)) * 1e3 for path, times in s4_s.items()}
     steps = int(round(s4["trajectory"]["duration"] / s4.get("dt", DT)))
     per_period = {
-        path: (s4_ms[path] - s4_ms[f"{path}, one period"]) * 1e3 / (steps - 1) for path in ("compiled", "python")
+        path: (s4_ms[path] - s4_ms[f"{path}, one period"]) * 1e3 / (steps - 1)
+        for path in ("compiled", "python", "mujoco")
     }
     placo_us = next((r["median"] for r in rows if r["name"] == PLACO_VARIANTS["manipulability"]), None)
     row(f"{S4} run, {steps} periods, end to end", s4_ms["compiled"], unit="ms", note="validate + run + result rows")
     row("  on the Python path", s4_ms["python"], unit="ms", ratio=s4_ms["python"] / s4_ms["compiled"])
+    plant_ratio = s4_ms["mujoco"] / s4_ms["compiled"]
+    row("  on the MuJoCo plant", s4_ms["mujoco"], unit="ms", ratio=plant_ratio, note="ratio: plant / kinematic run")
+    row(
+        "  a period on the MuJoCo plant, end to end",
+        per_period["mujoco"],
+        ratio=per_period["mujoco"] / per_period["compiled"],
+        note="the controller's step, 10 physics steps, the result rows",
+    )
     row(
         "  end to end per period",
         per_period["compiled"],
@@ -530,6 +543,7 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
         "added per obstacle beyond d_i [µs]": per_obstacle,
         "600-period scenario [s]": scenario_median * 600 / periods,
         "s4-gaze run, 600 periods [ms]": s4_ms["compiled"],
+        "s4-gaze on the MuJoCo plant / kinematic run": plant_ratio,
         "end to end per period / PlaCo frame + manipulability": None
         if placo_us is None
         else per_period["compiled"] / placo_us,

@@ -1,4 +1,4 @@
-"""One control period: kinematics → terms → QP → a safe command (docs/method.md §8)."""
+"""One control period: kinematics → terms → QP → a safe command (docs/method.md §12)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from solver.qp import Layout, QpProblem, QpSolver
 from solver.robot import RobotModel
 from solver.terms import TERM_CLASSES, JointLimits, Period, Term
 
-# The fallback ladder (docs/method.md §8): each rung changes the period and solves
+# The fallback ladder (docs/method.md §12): each rung changes the period and solves
 # again. Relaxation forced on, then the secondary objectives dropped, then the task scaled
 # down, then a QP that only brakes (task 0) while it keeps every constraint. When even that
 # fails, the command decelerates to rest within the acceleration limit ("stopped").
@@ -30,7 +30,7 @@ FALLBACKS = (
 FEASIBILITY_TOLERANCE = 1e-6  # largest constraint violation accepted from the solver
 FALLBACK_STATUSES = frozenset(name for name, _ in FALLBACKS[1:]) | {"fault_latched"}
 LATCH_PERIODS = 50  # consecutive "stopped" periods after which the fault latches until reset()
-# The protective stop (docs/method.md §12.1): the person, not the controller, stops the robot.
+# The protective stop (docs/method.md §10.1): the person, not the controller, stops the robot.
 # It holds until the person has been clear by this margin [m] for this long [s]; then the task
 # comes back over RESUME_TIME [s], as speed and separation monitoring's scale does.
 CLEAR_MARGIN = 0.05
@@ -46,7 +46,7 @@ class Command:
     Attributes:
         qd: joint velocities to apply for one period [rad/s]; finite, inside the box.
         status: ``ok``, ``ssm_slowdown`` (speed and separation monitoring is slowing the task),
-            ``protective_stop`` (the person stops the robot, docs/method.md §12.1),
+            ``protective_stop`` (the person stops the robot, docs/method.md §10.1),
             ``singularity_slowdown`` / ``singularity_stop`` (the guard is), or the fallback that
             ran (``relaxed``, ``tracking_only``, ``task_scaled``, ``stopped``, ``fault_latched``).
         solve_time_us: the whole period [µs].
@@ -123,7 +123,7 @@ class Controller:
     def scene(self, period: Period) -> Period:
         """``period`` with the person among its obstacles: their body (or the head sphere) swept
         over the prediction horizon ``ssm.reaction_time`` and moving at their measured velocity,
-        for the distance damper (docs/method.md §4, §11)."""
+        for the distance damper (docs/method.md §4, §9)."""
         if period.human is None:
             return period
         horizon = self.terms["ssm"].values["reaction_time"]
@@ -194,7 +194,7 @@ class Controller:
     def _watch_protective(self, state: KinematicState, period: Period, watch) -> None:
         """Enters the protective stop while the person is inside the keep-out distance (some pair
         with d ≤ S_p at rest), leaves it once they have been clear by CLEAR_MARGIN for CLEAR_DWELL,
-        and brings the task back over RESUME_TIME after (docs/method.md §12.1). Without monitoring
+        and brings the task back over RESUME_TIME after (docs/method.md §10.1). Without monitoring
         the keep-out distance is the damper's security distance d_s."""
         if period.human is None or not np.isfinite(state.capsule_ends).all():
             clearance = np.inf
@@ -227,7 +227,7 @@ class Controller:
         the caller: the fastest braking allowed) when every rung fails. When the period fails only
         because of the person (``alone``, the period without their body among the obstacles,
         without monitoring's rows and scale, solves), the person stops the robot: the protective
-        stop, not a fallback (docs/method.md §12.1)."""
+        stop, not a fallback (docs/method.md §10.1)."""
         info: dict[str, Any] = {}
         for status, changes in FALLBACKS:
             if "task_scale" in changes:  # the rungs scale the task further down

@@ -29,3 +29,7 @@ class UnknownIdError(CobotError, KeyError):
 
     def __str__(self) -> str:  # KeyError quotes its message; we want it plain
         return str(self.args[0])
+
+
+class PlantError(CobotError, RuntimeError):
+    """The simulated robot (the plant) cannot go on: its physics became unstable (docs/method.md §15)."""

@@ -1,5 +1,5 @@
 """The estimate of the person: a filter between the tracker's noisy, late and gappy joint
-positions and the controller (docs/method.md §12.2).
+positions and the controller (docs/method.md §10.2).
 
 Each joint, each axis, follows a constant-velocity model. Two Kalman filters share it, a
 steady one and a manoeuvring one, and an interacting multiple model (IMM, Bar-Shalom) mixes
@@ -92,7 +92,7 @@ class Estimate:
         """How far the person may be from the estimate [m]: UNCERTAINTY_SIGMAS σ of the joint least
         known, plus how far a person accelerating at PERSON_ACCELERATION leaves a constant-velocity
         prediction over the data's age, ½·a·age²; what speed and separation monitoring adds to Z
-        (docs/method.md §12.2)."""
+        (docs/method.md §10.2)."""
         return max(self.joint_uncertainty(name) for name in self.sigma)
 
     def joint_uncertainty(self, name: str) -> float:

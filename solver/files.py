@@ -1,4 +1,5 @@
-"""The files the commands read and write: JSON in, and output paths made ready before the work.
+"""The files the commands read and write: JSON in, the files shipped in the package, and output
+paths made ready before the work.
 
 Every failure is a :class:`solver.errors.ScenarioError` naming the file or the option, so the
 command line prints it as one line and exits 2.
@@ -8,13 +9,29 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
+from importlib.resources import files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
 from solver.errors import ScenarioError
 
 
-def read_text(path: Path, what: str) -> str:
+def asset(*parts: str) -> Traversable:
+    """``solver/assets/<parts>``: a file shipped in the package, found where the package is installed."""
+    return files("solver").joinpath("assets", *parts)
+
+
+def file_or_shipped(source: str | Path, folder: str) -> Path | Traversable:
+    """The file ``source`` if there is one, else the shipped ``assets/<folder>/<source>.json`` if that exists.
+
+    Otherwise ``source`` itself, so that reading it fails with its name.
+    """
+    path, shipped = Path(source), asset(folder, f"{source}.json")
+    return shipped if not path.exists() and shipped.is_file() else path
+
+
+def read_text(path: Path | Traversable, what: str) -> str:
     """The text of ``path``, or ScenarioError saying which ``what`` could not be read."""
     try:
         return path.read_text()

@@ -29,7 +29,7 @@ class Obstacle:
         center, size, rotation: box centre [m], side lengths [m], rotation matrix.
         velocity: its own linear velocity v_2 [m/s] (docs/method.md §4).
         sweep: a capsule's sweep [m]: the capsule is the union of its translates by
-            τ·sweep, τ ∈ [0, 1] (the person over the prediction horizon, docs/method.md §11).
+            τ·sweep, τ ∈ [0, 1] (the person over the prediction horizon, docs/method.md §9).
     """
 
     id: str
@@ -127,7 +127,7 @@ def closest_points_swept(ends: np.ndarray, sweep: np.ndarray) -> tuple[np.ndarra
     where the segment crosses the parallelogram, and otherwise lies on a face of the cube. The
     faces are four segment–segment problems (the parallelogram's edges, τ = 0, 1 and u = 0, 1)
     and two point–parallelogram ones (s = 0, 1: an end's projection onto the plane, where it
-    falls inside), all closed forms (docs/method.md §11).
+    falls inside), all closed forms (docs/method.md §9).
 
     Args:
         ends: (K, 4, 3) the points a1, b1, a2, b2 of each pair [m].
@@ -366,7 +366,7 @@ def closest_gaze_point(
 
 def _closest_cone_point(p: np.ndarray, eye: np.ndarray, u: np.ndarray, theta: float) -> GazePoint:
     """The view cone's point closest to ``p``: the cone of apex ``eye``, unit axis ``u`` and
-    half-angle ``theta`` [rad] (docs/method.md §13). With x = (p − eye)·u and ρ the distance to
+    half-angle ``theta`` [rad] (docs/method.md §8). With x = (p − eye)·u and ρ the distance to
     the axis: inside (x ≥ 0, ρ cos θ ≤ x sin θ) d = 0; where the apex is closest
     (x cos θ + ρ sin θ ≤ 0) d = ‖p − eye‖; elsewhere d = ρ cos θ − x sin θ, whose gradient is the
     unit normal cos θ e_ρ − sin θ u of the cone's surface."""
@@ -386,7 +386,7 @@ def _closest_cone_point(p: np.ndarray, eye: np.ndarray, u: np.ndarray, theta: fl
 
 
 def view_angle(p: np.ndarray, eye: np.ndarray, gaze: np.ndarray) -> float:
-    """The angle between the gaze and the direction from the eyes to ``p`` [degrees, 0…180] (docs/method.md §13)."""
+    """The angle between the gaze and the direction from the eyes to ``p`` [degrees, 0…180] (docs/method.md §8)."""
     u = gaze / math.sqrt(gaze @ gaze)
     w = p - eye
     along = float(w @ u)

@@ -1,6 +1,6 @@
 """The person of an offline run: who is really there (still, ``motion`` or a ``recording``) and
 what the controller sees of them (through ``human.sensor`` and the estimate, docs/method.md
-§12.2), so that a result can measure against the true person what the controller did with the
+§10.2), so that a result can measure against the true person what the controller did with the
 estimate (docs/scenarios.md).
 """
 

@@ -1,12 +1,12 @@
 """The person's body: capsules between named joints, a head sphere, and how the person moves
-(docs/method.md §11).
+(docs/method.md §9).
 
 A body is built from joint positions that :func:`solver.scenario.validate_body` has checked
 (every name optional) and radii that :func:`solver.scenario.validate_radii` has checked (every
 part optional, the rest from :data:`RADII`). It is immutable: :meth:`Body.moved` returns a new
 one. The solver sees it in two ways: :meth:`Body.capsules`, where the person is now (speed and
-separation monitoring, docs/method.md §12), and :meth:`Body.obstacles`, where the person will be
-over the prediction horizon (the distance damper, docs/method.md §4, §11).
+separation monitoring, docs/method.md §10), and :meth:`Body.obstacles`, where the person will be
+over the prediction horizon (the distance damper, docs/method.md §4, §9).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ JOINTS = (
     "wrist_right",
 )
 # Default radii [m]: the 95th percentile of the 4,082 men of the ANSUR II public data (Gordon et
-# al. 2014), as docs/method.md §11 derives them: half the head length, the neck's, the flexed
+# al. 2014), as docs/method.md §9 derives them: half the head length, the neck's, the flexed
 # biceps' and the flexed forearm's circumference over 2π, half the hip breadth (the torso's widest).
 RADII = {"head": 0.106, "neck": 0.071, "torso": 0.194, "shoulder": 0.067, "upper_arm": 0.067, "forearm": 0.056}
 # The parts: (name, radius key, first joint, second joint); the head is a sphere (both joints the head).
@@ -57,7 +57,7 @@ class Capsules:
         velocity: (P, 3) each part's velocity, the mean of its two joints' [m/s], or None when the
             body's velocity is not measured.
         spread: (P,) half the difference of its two joints' speeds, ½‖v_b − v_a‖ [m/s]: no point of
-            the part moves faster than ``velocity`` by more (docs/method.md §11).
+            the part moves faster than ``velocity`` by more (docs/method.md §9).
     """
 
     names: tuple[str, ...]
@@ -72,7 +72,7 @@ class Capsules:
 
 @dataclass(frozen=True)
 class Body:
-    """The person as capsules between named joints plus a head sphere (docs/method.md §11).
+    """The person as capsules between named joints plus a head sphere (docs/method.md §9).
 
     A part exists when both its joints are known; the head sphere when ``head`` is.
 
@@ -80,7 +80,7 @@ class Body:
         joints: joint name (one of :data:`JOINTS`) → world position [m], (3,) arrays.
         radii: radius key (one of :data:`RADII`) → radius [m], every key present.
         velocities: joint name → velocity [m/s] for every joint in ``joints`` (an estimate's,
-            docs/method.md §12.2), or None when the body's velocity is not measured.
+            docs/method.md §10.2), or None when the body's velocity is not measured.
     """
 
     joints: dict[str, np.ndarray]
@@ -133,7 +133,7 @@ class Body:
         """The parts as obstacles for the distance damper: each capsule swept along its velocity
         times ``horizon`` (the union of its translates over the horizon), moving at that velocity,
         its radius grown by ``spread · horizon`` so that the sweep holds a part whose two ends move
-        differently (docs/method.md §11).
+        differently (docs/method.md §9).
 
         Without measured velocities (or with a zero horizon) they are the body where it is: a
         keep-out volume of the last known body, say.

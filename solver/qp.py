@@ -83,7 +83,7 @@ def _add(matrix: np.ndarray, rows: slice, columns: slice, piece) -> None:
 
 @dataclass
 class QpProblem:
-    """All blocks stacked (docs/method.md §8)."""
+    """All blocks stacked (docs/method.md §12)."""
 
     H: np.ndarray
     g: np.ndarray

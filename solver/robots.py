@@ -1,7 +1,7 @@
 """The built-in robots, their defaults, and the cached m_max of each (docs/method.md §6).
 
 URDFs and meshes come from the example-robot-data wheel (no network). Recompute the cached
-m_max with ``python -m solver mmax`` (writes ``assets/m_max.json``).
+m_max with ``python -m solver mmax`` (writes the package's ``assets/m_max.json``).
 """
 
 from __future__ import annotations
@@ -11,17 +11,18 @@ import site
 import sys
 from dataclasses import dataclass
 from functools import cache
+from importlib.resources import as_file
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
 
 from solver.errors import ModelError
+from solver.files import asset
 from solver.kinematics import _jacobian_at, manipulability, manipulability_gradient
 from solver.robot import RobotModel
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets"
-M_MAX_FILE = ASSETS / "m_max.json"
+M_MAX_FILE = asset("m_max.json")
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class RobotSpec:
         joints: controlled joints, in the URDF's kinematic order.
         ee_frames: end-effector frames; the first carries the manipulability and gaze terms.
         collision_urdf: a URDF with simpler collision shapes, if the main one has meshes.
-        q_home: an asymmetric start pose inside the limits [rad] (docs/method.md §9).
+        q_home: an asymmetric start pose inside the limits [rad] (docs/method.md §14).
         a_max: acceleration limits [rad/s²] (docs/method.md §3); None: 4·v_max.
     """
 
@@ -94,7 +95,7 @@ def share_folder() -> Path:
 
 def cached_m_max() -> dict[str, float]:
     """The m_max values cached in ``assets/m_max.json``."""
-    return json.loads(M_MAX_FILE.read_text()) if M_MAX_FILE.exists() else {}
+    return json.loads(M_MAX_FILE.read_text()) if M_MAX_FILE.is_file() else {}
 
 
 @cache
@@ -150,9 +151,10 @@ def compute_m_max(robot: RobotModel, samples: int = 4000, ascents: int = 20, see
 
 
 def write_m_max(names: list[str]) -> dict[str, float]:
-    """Computes m_max for ``names`` and merges them into ``assets/m_max.json``."""
+    """Computes m_max for ``names`` and merges them into the package's ``assets/m_max.json`` (a checkout's own)."""
     values = cached_m_max()
     for name in names:
         values[name] = round(compute_m_max(load_robot(name)), 6)
-    M_MAX_FILE.write_text(json.dumps(values, indent=2, sort_keys=True) + "\n")
+    with as_file(M_MAX_FILE) as path:
+        path.write_text(json.dumps(values, indent=2, sort_keys=True) + "\n")
     return values

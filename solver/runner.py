@@ -13,9 +13,10 @@ from solver.controller import FALLBACK_STATUSES, Controller
 from solver.geometry import Obstacle, closest_gaze_point, view_angle
 from solver.kinematics import KinematicState
 from solver.offline_person import OfflinePerson, human_of, motion_of, sensed
+from solver.plant import Contact, MujocoPlant, person_contacts
 from solver.scenario import Scenario
 from solver.terms import Human, Period
-from solver.terms.obstacles import robot_pairs
+from solver.terms.collision import robot_pairs
 from solver.terms.ssm import separation
 from solver.trajectory import Trajectory, trajectory_from_spec
 
@@ -74,7 +75,8 @@ def run(scenario: Scenario) -> dict[str, Any]:
     """Runs ``scenario`` offline and returns its result (docs/scenarios.md).
 
     The whole run is compiled when the core covers it (solver/compiled.py); else its periods
-    loop here, as the reference."""
+    loop here, as the reference. With a ``mujoco`` plant the periods loop here too, each the
+    controller's step then one period of the plant's physics (docs/method.md §15)."""
     robot, dt = scenario.robot, scenario.dt
     controller = Controller(robot, dt, scenario.term_values())
     q = scenario.q0
@@ -84,7 +86,8 @@ def run(scenario: Scenario) -> dict[str, Any]:
     steps = int(round(trajectories[0].duration / dt))
     obstacles = [Obstacle.from_dict(o) for o in scenario.data["obstacles"]]
     first = _period(trajectories, 0.0, 1.0, dt, obstacles, human_of(scenario))
-    compiled = controller.compiled is not None and not sensed(scenario)
+    kinematic = scenario.data["plant"]["kind"] == "kinematic"
+    compiled = controller.compiled is not None and not sensed(scenario) and kinematic
     if compiled and controller.compiled.covers_run(controller.terms, first):
         rows, hessian_clipped = _compiled_rows(scenario, controller, q, trajectories, steps, first)
     else:
@@ -144,6 +147,12 @@ def _python_rows(
     person = OfflinePerson(scenario) if human_of(scenario) is not None else None
     if person is not None and sensed(scenario):
         rows |= {"human_speed_estimated": [], "human_speed_true": []}
+    plant = None
+    if scenario.data["plant"]["kind"] == "mujoco":
+        parts = None if person is None else lambda t: person.true(t).figure().capsules()
+        plant = MujocoPlant(robot, q, dt, scenario.data["plant"], obstacles, parts)
+        rows |= {"q_command": [], "contact_force": [], "contact_with": []}
+        q = plant.read()
     hessian_clipped = 0
     # The trajectory's own clock: it runs at the pace the singularity guard and speed and
     # separation monitoring allow (1 unless the arm nears a singularity or the person), so
@@ -155,9 +164,13 @@ def _python_rows(
         human = None if person is None else person.true(t)
         seen = None if person is None else person.seen(t, human)
         if k < steps:
-            command = controller.step(q, _period(trajectories, clock, pace, dt, obstacles, seen))
+            # On a plant the controller works from the joints estimated from the readings and
+            # predicted by the commands still on their way (docs/method.md §15).
+            q_now = q if plant is None else plant.controller_joints(q)
+            command = controller.step(q_now, _period(trajectories, clock, pace, dt, obstacles, seen))
             clock, pace = clock + pace * dt, command.time_scale
-            state, qd = command.state, command.qd
+            # With a plant the result's metrics are those of the joints read, not of the prediction.
+            state, qd = (command.state if plant is None else KinematicState(robot, q)), command.qd
             hessian_clipped += command.info.get("hessian_clipped", 0) > 0
             rows["solve_time_us"].append(command.solve_time_us)
             rows["status"].append(command.status)
@@ -166,6 +179,11 @@ def _python_rows(
             state, qd = KinematicState(robot, q), np.zeros(robot.nv)
         metrics = measure(state, obstacles, human, scenario.data, qd)
         quaternion = pin.Quaternion(reference.rotation)
+        if plant is not None:  # the command drives the plant for one period
+            rows["q_command"].append(plant.q_command.tolist())
+            contact = plant.advance(qd) if k < steps else Contact()
+            rows["contact_force"].append(contact.force)
+            rows["contact_with"].append(contact.touched)
         rows["t"].append(t)
         rows["q"].append(q.tolist())
         rows["qd"].append(qd.tolist())
@@ -181,13 +199,13 @@ def _python_rows(
         if "human_speed_true" in rows:
             rows["human_speed_true"].append(metrics.human_speed)
             rows["human_speed_estimated"].append(float(_closest_speed(state, seen, scenario.data["ssm"])))
-        q = q + dt * qd
+        q = q + dt * qd if plant is None else plant.read()
         obstacles = [o.moved(dt) if o.velocity.any() else o for o in obstacles]
     return rows, hessian_clipped
 
 
 def _closest_speed(state: KinematicState, human: Human, values: dict) -> float:
-    """v_h of ``human`` at the robot's closest pair at ``state`` [m/s] (docs/method.md §12)."""
+    """v_h of ``human`` at the robot's closest pair at ``state`` [m/s] (docs/method.md §10)."""
     watch = separation(state, human, values)
     return watch.human_speed[watch.closest]
 
@@ -217,6 +235,8 @@ def _result(scenario: Scenario, rows: dict[str, list], hessian_clipped: int) -> 
         "median_solve_time_us": float(np.median(rows["solve_time_us"][:-1])) if len(rows["t"]) > 1 else 0.0,
         "hessian_clipped_periods": hessian_clipped,
     }
+    if "contact_force" in rows:
+        summary |= person_contacts(rows["contact_force"], rows["contact_with"])
     return {
         "scenario": scenario.name,
         "robot": robot.name,
@@ -233,7 +253,7 @@ def _result(scenario: Scenario, rows: dict[str, list], hessian_clipped: int) -> 
 def plot(result: dict[str, Any], path: Path) -> None:
     """Saves the papers' kind of figure: normalised manipulability, gaze distance, minimum
     obstacle distance and deviation from the path, against time; with speed and separation
-    monitoring also the separation S with S_p, and the speed scale (docs/method.md §12)."""
+    monitoring also the separation S with S_p, and the speed scale (docs/method.md §10)."""
     import matplotlib
 
     matplotlib.use("Agg")

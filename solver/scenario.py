@@ -11,15 +11,15 @@ from typing import Any
 import numpy as np
 
 from solver.errors import ModelError, ScenarioError
-from solver.files import parse_json, read_text
+from solver.files import asset, file_or_shipped, parse_json, read_text
 from solver.params import integer, number, string, vector
 from solver.person import JOINTS, PARTS, RADII, Motion
 from solver.recording import Recording, load_track
 from solver.robot import RobotModel
-from solver.robots import ASSETS, load_robot
+from solver.robots import load_robot
 from solver.terms import TERM_CLASSES
 
-SCENARIOS = ASSETS / "scenarios"
+SCENARIOS = asset("scenarios")
 TOP_LEVEL = {
     "name",
     "description",
@@ -30,6 +30,7 @@ TOP_LEVEL = {
     "trajectory",
     "obstacles",
     "human",
+    "plant",
     *(cls.section for cls in TERM_CLASSES if cls.section),
 }
 SHAPE_KEYS = {
@@ -52,6 +53,10 @@ MAX_PLAYBACK_RATE = 10.0  # bound on a recording's playback speed
 MAX_SENSOR_RATE = 1000.0  # [Hz] bound on a sensor's update rate
 MAX_SENSOR_NOISE = 1.0  # [m] bound on a sensor's noise, far beyond any tracker's
 MAX_SENSOR_LATENCY = 2.0  # [s] bound on a sensor's latency
+PLANTS = ("kinematic", "mujoco")
+SERVOS = ("position", "velocity")
+MAX_PLANT_LATENCY = 1.0  # [s] bound on the plant's command latency
+MAX_ENCODER_NOISE = 0.1  # [rad] bound on the joint readings' noise, far beyond any encoder's
 # The keys of ``human`` that describe the person rather than the gaze term's parameters.
 PERSON_KEYS = ("eye", "gaze", "body", "radii", "motion", "recording", "sensor")
 
@@ -429,6 +434,26 @@ def validate_human(value: Any, field: str = "human") -> dict:
     return values
 
 
+def validate_plant(value: Any, field: str = "plant") -> dict:
+    """What the commands drive (docs/scenarios.md), every default filled in: ``kind`` one of
+    :data:`PLANTS` (``kinematic``), ``servo`` one of :data:`SERVOS` (``position``), ``latency`` [s]
+    in [0, ``MAX_PLANT_LATENCY``] (0), ``encoder_noise`` [rad] in [0, ``MAX_ENCODER_NOISE``] (0) and
+    ``seed``, an integer in [0, 2³² − 1] (0).
+
+    Raises:
+        ScenarioError: an unknown key or a value out of range, named (``plant.latency``).
+    """
+    checked_object(value, field, set(), {"kind", "servo", "latency", "encoder_noise", "seed"})
+    out: dict[str, Any] = {"kind": value.get("kind", "kinematic"), "servo": value.get("servo", "position")}
+    for key, choices in (("kind", PLANTS), ("servo", SERVOS)):
+        if out[key] not in choices:
+            raise ScenarioError(f"{field}.{key}", f"expected one of {', '.join(choices)}, got {out[key]!r}")
+    out["latency"] = number(value.get("latency", 0.0), f"{field}.latency", 0.0, MAX_PLANT_LATENCY)
+    out["encoder_noise"] = number(value.get("encoder_noise", 0.0), f"{field}.encoder_noise", 0.0, MAX_ENCODER_NOISE)
+    out["seed"] = integer(value.get("seed", 0), f"{field}.seed", 0, 2**32 - 1)
+    return out
+
+
 def validate(data: Any) -> Scenario:
     """Checks a scenario and fills in every default.
 
@@ -457,6 +482,7 @@ def validate(data: Any) -> Scenario:
         "dt": number(data.get("dt", 0.01), "dt", high=1.0, above=0.0),
         "trajectory": validate_trajectory(data["trajectory"], len(robot.ee_frames)),
         "obstacles": validate_obstacles(data.get("obstacles", [])),
+        "plant": validate_plant(data.get("plant", {})),
     }
     for cls in TERM_CLASSES:
         term = cls()
@@ -476,13 +502,10 @@ def read(source: str | Path) -> Scenario:
     if str(source) == "-":
         text = sys.stdin.read()
     else:
-        path = Path(source)
-        if not path.exists() and (SCENARIOS / f"{source}.json").exists():
-            path = SCENARIOS / f"{source}.json"
-        text = read_text(path, "scenario")
+        text = read_text(file_or_shipped(source, "scenarios"), "scenario")
     return validate(parse_json(text))
 
 
 def shipped() -> list[str]:
-    """Names of the scenarios shipped in ``assets/scenarios/``."""
-    return sorted(p.stem for p in SCENARIOS.glob("*.json"))
+    """Names of the scenarios shipped in the package's ``assets/scenarios/``."""
+    return sorted(p.name.removesuffix(".json") for p in SCENARIOS.iterdir() if p.name.endswith(".json"))

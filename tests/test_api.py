@@ -234,6 +234,7 @@ def test_websocket_streams_state_at_about_30_hz(app):
     assert 0.02 <= np.median(np.diff(t)) <= 0.05  # 30 Hz: 3 or 4 periods apart
 
 
+@pytest.mark.slow
 def test_loop_holds_its_rate_while_the_api_is_hammered(app):
     stop = threading.Event()
     counts, failures = [], []
@@ -274,6 +275,7 @@ def test_loop_holds_its_rate_while_the_api_is_hammered(app):
     assert hammered >= 0.9 * reference, (hammered, reference)  # relative: the machine's other load slows both
 
 
+@pytest.mark.slow
 def test_sigint_stops_within_two_seconds():
     process = AppProcess("--headless")
     process.wait_ready()

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.person import standing_body
+from app.person_pose import standing_body
 from tests.app_server import AppProcess
 
 pytestmark = pytest.mark.slow
@@ -80,8 +80,9 @@ def api(app, method: str, path: str, **kwargs) -> httpx.Response:
     return httpx.request(method, f"{app.url}{path}", headers=BEARER, timeout=10, **kwargs)
 
 
-def until(condition, timeout: float = 20.0):
-    """Polls ``condition`` until it returns something truthy; returns its last value."""
+def until(condition, timeout: float = 150.0):
+    """Polls ``condition`` until it returns something truthy; returns its last value. The bound is
+    generous: in software WebGL one screenshot of the scene takes 15–30 s on a 2-core machine."""
     deadline = time.monotonic() + timeout
     while not (value := condition()) and time.monotonic() < deadline:
         time.sleep(0.2)

@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from tests.app_server import ROOT
 
 
@@ -22,6 +24,7 @@ def run_browser_test(ci: str | None) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_a_missing_chromium_fails_under_ci_and_skips_elsewhere():
     failed = run_browser_test("true")
     assert failed.returncode == 1, failed.stdout  # every browser test errors in its fixture: a red run

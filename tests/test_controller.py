@@ -1,4 +1,4 @@
-"""One period of the controller: fixed points, fallbacks and faults (docs/method.md §8)."""
+"""One period of the controller: fixed points, fallbacks and faults (docs/method.md §12)."""
 
 import numpy as np
 import pinocchio as pin
@@ -10,7 +10,7 @@ from solver.kinematics import KinematicState
 from solver.qp import QpSolver
 from solver.robots import load_robot
 from solver.terms import Period
-from solver.terms.obstacles import robot_pairs
+from solver.terms.collision import robot_pairs
 from tests.conftest import Q_HOME
 
 

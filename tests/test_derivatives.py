@@ -10,7 +10,7 @@ from solver.kinematics import (
     manipulability_hessian,
     numeric_manipulability_gradient,
 )
-from solver.terms.obstacles import robot_pairs
+from solver.terms.collision import robot_pairs
 
 CONFIGURATIONS = 20
 

@@ -1,4 +1,4 @@
-"""Whole-run invariants on the shipped scenarios and on random ones (docs/method.md §3, §4, §5, §8)."""
+"""Whole-run invariants on the shipped scenarios and on random ones (docs/method.md §3, §4, §5, §12)."""
 
 import numpy as np
 import pytest
@@ -93,7 +93,7 @@ def random_scenarios(draw):
             "alpha": draw(st.sampled_from([0.0, 1000.0, 20000.0])),
             "approach": draw(st.sampled_from(["linear", "quadratic"])),
         },
-        # T_ρ long enough for the arm to come back from T·δ⁺ at its speed limits (README, Limitations)
+        # T_ρ long enough for the arm to come back from T·δ⁺ at its speed limits (docs/method.md §5.1)
         "relaxation": {"enabled": draw(st.booleans()), "t_rho": 0.6, "q_low": draw(st.sampled_from([0.1, 10.0]))},
         "human": {
             "eye": (p_ee + rng.uniform(-1, 1, 3)).tolist(),
@@ -113,7 +113,7 @@ def allowed_fallbacks(data: dict, result: dict) -> int:
     """The fallback periods a random scenario may have, and why."""
     loaded = scenario.validate(data).data
     periods = len(result["status"]) - 1
-    # the person is an obstacle too (docs/method.md §11): their head sphere, here
+    # the person is an obstacle too (docs/method.md §9): their head sphere, here
     distances = [d for d in result["min_obstacle_distance"] + result["human_separation"] if d is not None]
     if distances and min(distances) < loaded["collision"]["d_i"]:
         return periods  # safety first: an obstacle in the way may make the task infeasible, any number of times

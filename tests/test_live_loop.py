@@ -1,4 +1,4 @@
-"""The compiled live loop (app/compiled_loop.py, core/live_loop.hpp): which loop runs, the same
+"""The compiled live loop (app/switching_loop.py, core/live_loop.hpp): which loop runs, the same
 periods as the Python loop's, a rate no Python thread can hold back, ``--rate``."""
 
 import subprocess
@@ -10,8 +10,8 @@ import httpx
 import numpy as np
 import pytest
 
-from app.compiled_loop import LiveLoop
 from app.session import SERIES, Session
+from app.switching_loop import SwitchingLoop
 from solver import compiled, scenario
 from tests.app_server import ROOT, AppProcess
 from tests.conftest import wait_for
@@ -131,14 +131,14 @@ def test_goal_mode_loop_mode_once_and_a_reset_run_as_in_the_python_loop(monkeypa
 class RecordedLiveLoop:
     """The core's live loop, keeping every row it hands over (``(t, q, qd)`` of each period it ran)."""
 
-    def __init__(self, core, periods: list, n: int):
-        self._core, self._periods, self._n = core, periods, n
+    def __init__(self, core, periods: list):
+        self._core, self._periods = core, periods
 
     def take_rows(self):
         taken = self._core.take_rows()
-        row = compiled.LiveRow
+        row = compiled.live_row(self._core)
         for values in taken[0]:
-            self._periods.append(("compiled", values[row.t], values[row.q(self._n)], values[row.qd(self._n)]))
+            self._periods.append(("compiled", *(values[row.index(name)] for name in ("t", "q", "qd"))))
         return taken
 
     def __getattr__(self, name):
@@ -155,7 +155,7 @@ def test_a_session_the_core_does_not_cover_runs_in_python_and_comes_back(monkeyp
     session = Session(scenario.read("s4-gaze"))
     periods: list[tuple[str, float, np.ndarray, np.ndarray]] = []  # loop, t, q, qd after each period
     live_loop = compiled.live_loop
-    monkeypatch.setattr(compiled, "live_loop", lambda *args: RecordedLiveLoop(live_loop(*args), periods, robot.nv))
+    monkeypatch.setattr(compiled, "live_loop", lambda *args: RecordedLiveLoop(live_loop(*args), periods))
     tick, robot = session.tick, session.robot
 
     def python_tick() -> None:
@@ -166,7 +166,7 @@ def test_a_session_the_core_does_not_cover_runs_in_python_and_comes_back(monkeyp
                 periods.append(("python", session.sim_time, session.q.copy(), session.last.qd.copy()))
 
     session.tick = python_tick
-    loop = LiveLoop(session)
+    loop = SwitchingLoop(session)
     loop.start()
     try:
         assert loop.stats()["loop"] == "compiled"
@@ -221,7 +221,7 @@ def test_the_jitter_the_loop_reports_is_that_of_its_period_starts(monkeypatch):
     live_loop = compiled.live_loop
     monkeypatch.setattr(compiled, "live_loop", lambda *args: TimedLiveLoop(live_loop(*args), read))
     session = Session(scenario.read("s4-gaze"))
-    loop = LiveLoop(session)
+    loop = SwitchingLoop(session)
     loop.start()
     try:
         assert wait_for(lambda: loop.stats()["periods"] > 150)  # beyond a second of periods
@@ -247,7 +247,7 @@ def test_a_thread_that_holds_the_gil_does_not_delay_the_compiled_loop():
     """A C call that holds the GIL for a while (the builtin sum over a range does not let go):
     the Python thread stands still meanwhile, the compiled loop runs every period."""
     session = Session(scenario.read("s4-gaze"), rate=1000.0)
-    loop = LiveLoop(session)
+    loop = SwitchingLoop(session)
     loop.start()
     ticks: list[float] = []
     stop = threading.Event()

@@ -17,9 +17,9 @@ import httpx
 import numpy as np
 import pytest
 
-from app.load import STREAM_CLIENTS, WRITERS, Load, paced
-from app.person import standing_body
+from app.person_pose import standing_body
 from tests.app_server import AppProcess
+from tools.load import STREAM_CLIENTS, WRITERS, Load, paced
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""The papers' qualitative results as comparisons between runs (docs/method.md §9)."""
+"""The papers' qualitative results as comparisons between runs (docs/method.md §14)."""
 
 from dataclasses import replace
 
@@ -37,7 +37,7 @@ def test_second_order_brings_no_gain_over_first_order():
 
 
 def test_symmetric_start_shows_no_gain_from_alpha():
-    """docs/method.md §9, the caution: at the neutral pose ∇m has no self-motion component."""
+    """docs/method.md §14, the caution: at the neutral pose ∇m has no self-motion component."""
     # A move down keeps the arm symmetric and clear of the stretched-elbow singularity that
     # s1's move up reaches from this pose.
     base = dict(shipped("s1-vertical"), q0=[0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])

@@ -1,4 +1,4 @@
-"""The person's body, its validation and its motion (docs/method.md §11, docs/scenarios.md)."""
+"""The person's body, its validation and its motion (docs/method.md §9, docs/scenarios.md)."""
 
 import json
 
@@ -53,7 +53,7 @@ def test_a_full_body_has_a_head_sphere_and_eight_capsules_with_the_published_rad
     )
     np.testing.assert_array_equal(capsules.ends[0, 0], capsules.ends[0, 1])  # the head: a sphere
     np.testing.assert_array_equal(capsules.ends[5], [BODY["elbow_left"], BODY["wrist_left"]])
-    # docs/method.md §11: ANSUR II men, 95th percentile
+    # docs/method.md §9: ANSUR II men, 95th percentile
     assert capsules.radius.tolist() == [0.106, 0.071, 0.194, 0.067, 0.067, 0.056, 0.067, 0.067, 0.056]
 
 
@@ -180,7 +180,7 @@ def swept_cases(rng):
 
 def test_the_swept_capsule_distance_is_exact_against_brute_force_sampling():
     """The closest points lie on the segment and on the parallelogram, and no sampled pair of
-    points of the two is closer (docs/method.md §11)."""
+    points of the two is closer (docs/method.md §9)."""
     cases = list(swept_cases(np.random.default_rng(0)))
     ends, sweeps = np.array([c[0] for c in cases]), np.array([c[1] for c in cases])
     c1, c2 = closest_points_swept(ends, sweeps)
@@ -229,7 +229,7 @@ def test_robot_to_body_distances_match_brute_force_sampling():
 def test_the_damper_reacts_to_where_a_walking_person_will_be():
     """A forearm 0.2 m from the arm (beyond d_i = 0.15 m) walking toward it at 1 m/s: swept over
     T_r = 0.1 s it comes within 0.1–0.15 m, so the damper already has rows for it
-    (docs/method.md §4, §11); still, or with no measured velocity, it has none."""
+    (docs/method.md §4, §9); still, or with no measured velocity, it has none."""
     robot = load_robot("baxter_right")
     q = np.array(Q_HOME)
     state = KinematicState(robot, q)

@@ -15,17 +15,18 @@ import pytest
 import viser
 import viser.transforms as vtf
 
-from app import person
+from app import person_pose
 from app.loop import ControlLoop
 from app.session import Session
 from app.tuning import Tuner
-from app.viewer import Viewer, value_scale
+from app.view import Viewer
+from app.view.plots import plotted
 from solver import scenario
 from solver.person import Body, Motion
 from tests.conftest import shipped, wait_for
 
 EYE, GAZE = [1.2, -0.9, 0.6], [-1.0, 0.6, -0.6]
-BODY = person.standing_body({"eye": EYE, "gaze": GAZE})
+BODY = person_pose.standing_body({"eye": EYE, "gaze": GAZE})
 HUMAN = {"eye": EYE, "gaze": GAZE, "body": BODY}
 
 
@@ -298,7 +299,7 @@ def test_the_walk_goes_up_to_the_hand_stops_and_comes_back():
     hand = np.array(session.state()["ee"]["position"])
 
     def gap() -> float:
-        return float(np.linalg.norm((person.root(session.human_pose()) - hand)[:2]))
+        return float(np.linalg.norm((person_pose.root(session.human_pose()) - hand)[:2]))
 
     far = gap()  # to the hand where it was when the walk started
     session.walk_toward_robot()
@@ -306,9 +307,9 @@ def test_the_walk_goes_up_to_the_hand_stops_and_comes_back():
     while session.state()["human"]["walking"]:
         session.tick()
         gaps.append(gap())
-    assert far > person.WALK_STOP + 0.3 and min(gaps) == pytest.approx(person.WALK_STOP, abs=0.01)
+    assert far > person_pose.WALK_STOP + 0.3 and min(gaps) == pytest.approx(person_pose.WALK_STOP, abs=0.01)
     standing = sum(abs(g - min(gaps)) < 1e-9 for g in gaps) * session.dt
-    assert standing == pytest.approx(person.WALK_PAUSE, abs=0.05)
+    assert standing == pytest.approx(person_pose.WALK_PAUSE, abs=0.05)
     back = session.human_pose()  # where it started
     np.testing.assert_allclose(back["eye"], start["eye"], atol=1e-9)
     for name, p in start["body"].items():
@@ -330,30 +331,36 @@ def test_the_walk_is_refused_at_the_arm():
 
 def test_the_person_gizmo_moves_and_turns_the_whole_person_rigidly_about_the_vertical():
     pose = {**HUMAN, "radii": {"torso": 0.2}}
-    position, wxyz = person.frame(pose)
+    position, wxyz = person_pose.frame(pose)
     np.testing.assert_allclose(position, BODY["pelvis"])
     heading = (vtf.SO3.from_z_radians(np.pi / 2) @ vtf.SO3(wxyz)).wxyz  # turned by +90° about z
-    turned = person.moved(pose, position + [0.5, 0.0, 0.0], heading)
+    turned = person_pose.moved(pose, position + [0.5, 0.0, 0.0], heading)
     assert turned["radii"] == pose["radii"]
     np.testing.assert_allclose(turned["body"]["pelvis"], np.add(BODY["pelvis"], [0.5, 0.0, 0.0]), atol=1e-12)
     for name, p in BODY.items():  # every joint keeps its distance to the pelvis and its height
         before, after = np.subtract(p, BODY["pelvis"]), np.subtract(turned["body"][name], turned["body"]["pelvis"])
         np.testing.assert_allclose(after, [-before[1], before[0], before[2]], atol=1e-12)
     np.testing.assert_allclose(turned["gaze"], [-GAZE[1], GAZE[0], GAZE[2]], atol=1e-12)
-    np.testing.assert_allclose(vtf.SO3(person.frame(turned)[1]).as_matrix(), vtf.SO3(heading).as_matrix(), atol=1e-12)
-    tilted = person.moved(pose, position, np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0]))  # a roll: ignored
+    np.testing.assert_allclose(
+        vtf.SO3(person_pose.frame(turned)[1]).as_matrix(), vtf.SO3(heading).as_matrix(), atol=1e-12
+    )
+    tilted = person_pose.moved(pose, position, np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0]))  # a roll: ignored
     np.testing.assert_allclose(tilted["body"]["head"], BODY["head"], atol=1e-12)
 
 
-def test_the_separation_plots_value_axis_spans_s_and_s_p_and_moves_in_steps():
-    """uPlot cannot scale an axis over NaN (S_p without monitoring): the viewer gives the plot its axis."""
-    s = np.array([0.62, 0.66, 0.64])
-    unmonitored = value_scale(np.array([s, [np.nan] * 3]))
-    assert unmonitored == {"auto": False, "range": (0.0, 0.7)}
-    assert value_scale(np.array([s, [0.21, 0.22, np.nan]])) == unmonitored  # S_p below S: the same axis
-    assert value_scale(np.array([s + 0.1, [np.nan] * 3]))["range"] == (0.0, 0.8)
-    assert value_scale(np.array([[2.2, 1.4], [0.3, np.nan]]))["range"] == (0.0, 3.0)
-    assert value_scale(np.array([[np.nan, np.nan]]))["range"][1] > 0  # nothing to show: still an axis
+def test_the_plots_are_sent_no_nan_where_some_line_has_a_value():
+    """uPlot cannot scale an axis over NaN (S_p without monitoring), and a plot given a new axis
+    stops following its data: a missing S_p is drawn at 0 beside S, times without any value are
+    left out, and a plot with no value at all keeps its times (blank)."""
+    t = np.array([0.0, 0.01, 0.02, 0.03])
+    s = [0.62, np.nan, 0.66, 0.64]
+    sent = plotted(t, np.array([s, [0.21, np.nan, np.nan, 0.23]]))
+    np.testing.assert_array_equal(sent[0], [0.0, 0.02, 0.03])
+    np.testing.assert_array_equal(sent[1], [0.62, 0.66, 0.64])
+    np.testing.assert_array_equal(sent[2], [0.21, 0.0, 0.23])
+    blank = plotted(t, np.full((1, 4), np.nan))
+    np.testing.assert_array_equal(blank[0], t)
+    assert np.isnan(blank[1]).all()
 
 
 def test_the_pages_person_and_head_gizmos_move_the_whole_person_and_turn_the_gaze():
@@ -366,7 +373,7 @@ def test_the_pages_person_and_head_gizmos_move_the_whole_person_and_turn_the_gaz
         session = Session(scenario.read("s4-gaze"))
         viewer = Viewer(server, session, ControlLoop(session), Tuner(session))
         session.set_human(EYE, GAZE, None, BODY, {"torso": 0.2})
-        position, wxyz = person.frame(session.human_pose())
+        position, wxyz = person_pose.frame(session.human_pose())
         viewer._person_moved(position + [0.0, 0.3, 0.0], wxyz)  # slid 30 cm to the left
         moved = session.human_pose()
         np.testing.assert_allclose(moved["eye"], np.add(EYE, [0.0, 0.3, 0.0]), atol=1e-12)

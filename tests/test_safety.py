@@ -13,7 +13,7 @@ from solver.kinematics import KinematicState
 from solver.qp import QpSolver
 from solver.robots import load_robot
 from solver.terms import Human, Period
-from solver.terms.obstacles import robot_pairs
+from solver.terms.collision import robot_pairs
 from tests.conftest import Q_HOME, run, shipped
 
 ARM = load_robot("baxter_right")

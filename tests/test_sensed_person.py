@@ -1,6 +1,6 @@
 """The person as a tracker shows them: recorded motion seen through a noisy, late sensor, the
 estimate in the loop, the protective stop, and a person who walks up and stops (docs/method.md
-§12.1, §12.2; docs/scenarios.md)."""
+§10.1, §10.2; docs/scenarios.md)."""
 
 from __future__ import annotations
 

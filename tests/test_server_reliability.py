@@ -13,16 +13,17 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from app import api as api_module
+from app import token_check
 from app.api import create_api
-from app.limits import MAX_CLIENTS, Limits, TokenBuckets
+from app.api.limits import MAX_CLIENTS, Limits, TokenBuckets
+from app.api.state_feed import StateFeed
+from app.api.strict_json import finite, to_json
 from app.loop import ControlLoop
 from app.origin import OriginPolicy
 from app.session import Session
-from app.stream import StateFeed, finite, to_json
 from solver import scenario
 from solver.person import RADII
 from tests.app_server import AppProcess
@@ -341,11 +342,12 @@ def test_limits_are_checked():
 # -- origin ----------------------------------------------------------------------------------
 
 
-def test_the_stream_refuses_a_foreign_origin_with_1008(app):
+def test_the_websockets_refuse_a_foreign_origin_at_their_handshake(app):
+    for path in ("/api/stream", "/api/tracker"):
+        with pytest.raises(InvalidStatus) as refused:
+            connect(f"ws://127.0.0.1:{app.api_port}{path}", origin="http://evil.example", open_timeout=10)
+        assert refused.value.response.status_code == 403, path
     url = f"ws://127.0.0.1:{app.api_port}/api/stream"
-    with connect(url, origin="http://evil.example") as websocket, pytest.raises(ConnectionClosed) as closed:
-        websocket.recv(timeout=5)
-    assert closed.value.rcvd.code == 1008
     for origin in (None, f"http://127.0.0.1:{app.viser_port}", "http://localhost:8080"):
         with connect(url, origin=origin) as websocket:
             assert "q" in json.loads(websocket.recv(timeout=5))
@@ -407,22 +409,20 @@ def test_the_token_is_compared_exactly(limited):
     assert httpx.get(f"{url}/api/params", headers=authorized).json() == params
     assert httpx.get(f"{url}/api/obstacles", headers=authorized).json() == []
     assert httpx.get(f"{url}/api/human", headers=authorized).json().get("eye") != HUMAN["eye"]
-    ws = f"ws://127.0.0.1:{limited.api_port}/api/stream"
-    with connect(f"{ws}?token=wrong") as websocket, pytest.raises(ConnectionClosed) as closed:
-        websocket.recv(timeout=5)
-    assert closed.value.rcvd.code == 1008
-    with connect(f"{ws}?token={TOKEN}") as websocket:
+    ws = f"ws://127.0.0.1:{limited.api_port}"
+    for path in ("/api/stream", "/api/tracker"):  # the websockets: refused at their handshake
+        with pytest.raises(InvalidStatus) as refused:
+            connect(f"{ws}{path}?token=wrong", open_timeout=10)
+        assert refused.value.response.status_code == 403, path
+    with connect(f"{ws}/api/stream?token={TOKEN}") as websocket:
         assert "q" in json.loads(websocket.recv(timeout=5))
-    with pytest.raises(InvalidStatus) as refused:  # the tracker's websocket: refused at its handshake
-        connect(f"ws://127.0.0.1:{limited.api_port}/api/tracker?token=wrong", open_timeout=10)
-    assert refused.value.response.status_code == 403
 
 
 def test_the_token_comparison_is_constant_time(monkeypatch):
     """Every check goes through hmac.compare_digest (its time does not depend on where bytes differ)."""
     calls = []
-    real = api_module.hmac.compare_digest
-    monkeypatch.setattr(api_module.hmac, "compare_digest", lambda a, b: calls.append((a, b)) or real(a, b))
+    real = token_check.hmac.compare_digest
+    monkeypatch.setattr(token_check.hmac, "compare_digest", lambda a, b: calls.append((a, b)) or real(a, b))
     session = Session(scenario.read("s1-vertical"))
     transport = httpx.ASGITransport(create_api(session, ControlLoop(session), token=TOKEN))
 

@@ -1,4 +1,4 @@
-"""Speed and separation monitoring (docs/method.md §12): the protective separation distance by
+"""Speed and separation monitoring (docs/method.md §10): the protective separation distance by
 hand, the speed scale, and whole runs checked against an independent recomputation of the
 separation from q[k] and the person's body (coal's capsule distances), never the controller's."""
 
@@ -72,7 +72,7 @@ def capsule_transform(a, b):
     return coal.Transform3s(np.column_stack([x, np.cross(z, x), z]), (a + b) / 2), length
 
 
-PARTS = [  # the body's parts and their radii, as docs/method.md §11 lists them
+PARTS = [  # the body's parts and their radii, as docs/method.md §9 lists them
     ("head", "head", "head"),
     ("neck", "head", "neck"),
     ("torso", "neck", "pelvis"),
@@ -277,7 +277,7 @@ def test_the_speed_scale_is_one_far_away_and_zero_when_the_margin_is_gone():
 def test_with_a_body_near_the_arm_every_command_is_finite_and_within_the_box(seed, nan, measured):
     """Random configurations, a body anywhere near the arm, walking or not, random monitoring
     parameters, a previous command at speed: never an exception, never NaN, always inside the
-    joint box (docs/method.md §8, §12); a NaN joint reading brakes."""
+    joint box (docs/method.md §12, §10); a NaN joint reading brakes."""
     rng = np.random.default_rng(seed)
     robot = load_robot("baxter_right")
     q = rng.uniform(robot.q_min, robot.q_max)
@@ -308,7 +308,7 @@ def test_with_a_body_near_the_arm_every_command_is_finite_and_within_the_box(see
     assert np.all(np.isfinite(command.qd)) and 0.0 <= command.time_scale <= 1.0
     assert np.all(np.abs(command.qd) <= robot.v_max)
     # the joint box of docs/method.md §3 (position, velocity and acceleration limits); a joint
-    # without a reading brakes within its acceleration limit, and the period reports it (§8)
+    # without a reading brakes within its acceleration limit, and the period reports it (§12)
     lower, upper = controller.joint_limits.bounds(KinematicState(robot, q), 0.01, previous)
     known = np.isfinite(lower) & np.isfinite(upper)
     assert np.all(command.qd[known] >= lower[known]) and np.all(command.qd[known] <= upper[known])
@@ -317,7 +317,7 @@ def test_with_a_body_near_the_arm_every_command_is_finite_and_within_the_box(see
 
 
 def test_a_first_joint_without_a_reading_with_a_person_present_brakes():
-    """Every capsule unknown: no robot–person pair can be measured; the period brakes (§8)."""
+    """Every capsule unknown: no robot–person pair can be measured; the period brakes (§12)."""
     robot = load_robot("baxter_right")
     state = KinematicState(robot, np.array(Q_HOME))
     human = Human(state.p_ee + [0.5, 0, 0.3], np.array([-1.0, 0, 0]), Body.from_dict(standing(0.9, -0.89, np.pi)))

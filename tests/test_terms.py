@@ -12,7 +12,7 @@ from solver.errors import ScenarioError
 from solver.kinematics import KinematicState, manipulability_hessian
 from solver.qp import Layout
 from solver.robots import load_robot
-from solver.terms import Gaze, JointLimits, Manipulability, ObstacleAvoidance, Period, Relaxation
+from solver.terms import CollisionAvoidance, HumanAwareness, JointLimits, Manipulability, Period, Relaxation
 from solver.terms.joint_limits import velocity_box
 from solver.terms.manipulability import convex_second_order
 from solver.terms.relaxation import quintic, stiffness
@@ -116,13 +116,13 @@ def test_hessian_clipped_periods_are_counted_where_the_hessian_is_indefinite():
 @pytest.mark.parametrize(
     "term,updates,field",
     [
-        (ObstacleAvoidance, {"d_s": 0.2, "d_i": 0.1}, "collision.d_s"),
-        (ObstacleAvoidance, {"d_i": float("nan")}, "collision.d_i"),
+        (CollisionAvoidance, {"d_s": 0.2, "d_i": 0.1}, "collision.d_s"),
+        (CollisionAvoidance, {"d_i": float("nan")}, "collision.d_i"),
         (JointLimits, {"rho_s": 0.3}, "joint_limits.rho_s"),
         (Manipulability, {"alpha": float("inf")}, "manipulability.alpha"),
         (Manipulability, {"approach": "cubic"}, "manipulability.approach"),
-        (Gaze, {"beta": -1.0}, "human.beta"),
-        (Gaze, {"eye": [0, 0, 0]}, "human.eye"),
+        (HumanAwareness, {"beta": -1.0}, "human.beta"),
+        (HumanAwareness, {"eye": [0, 0, 0]}, "human.eye"),
         (Relaxation, {"enabled": 1}, "relaxation.enabled"),
         (Relaxation, {"bound": [1, 2]}, "relaxation.bound"),
     ],

@@ -12,13 +12,18 @@ from pathlib import Path
 import httpx
 import pytest
 import viser
+from starlette.routing import WebSocketRoute
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from app import viser_guard
-from app.api import TOKEN_COOKIE, TokenCheck
-from app.limits import WRITE_METHODS
+from app.api import create_api
+from app.api.limits import WRITE_METHODS
+from app.loop import ControlLoop
 from app.origin import OriginPolicy
+from app.session import Session
+from app.token_check import TOKEN_COOKIE, TokenCheck
+from solver import scenario
 from tests.app_server import AppProcess, free_port
 
 TOKEN = "t0ken/with spaces&symbols"  # exercises the quoting of the link and the cookie
@@ -229,6 +234,7 @@ def test_every_credential_goes_through_one_constant_time_comparison(monkeypatch)
     assert not TokenCheck("secret").allows({}, None) and TokenCheck(None).allows({})
 
 
+@pytest.mark.slow
 def test_without_a_token_the_3d_page_works_as_before_for_its_own_pages():
     port = free_port()
     server = viser_guard.start_viser("127.0.0.1", port, TokenCheck(None), OriginPolicy())
@@ -285,10 +291,13 @@ WRITES = [  # every write route of the API, each with a body it would take with 
     ("DELETE", "/api/obstacles/ball", None),
     ("PUT", "/api/human", {"eye": [1.0, -0.5, 0.5], "gaze": [-1.0, 0.0, 0.0]}),
     ("POST", "/api/control", {"action": "pause", "loop_mode": "once"}),
+    ("PUT", "/api/plant", {"kind": "mujoco"}),
     ("POST", "/api/scenario", {"name": "s4-gaze"}),
     ("POST", "/api/run", {"name": "s1-vertical"}),
     ("POST", "/api/tune", {"trials": 1}),
 ]
+WRITE_PATHS = sorted({path for _, path, _ in WRITES})
+WEBSOCKETS = ["/api/stream", "/api/tracker"]  # every websocket of the API
 
 
 def what_writes_change(url: str) -> dict:
@@ -296,7 +305,7 @@ def what_writes_change(url: str) -> dict:
     get = lambda path: httpx.get(f"{url}{path}", headers=AUTHORIZED, timeout=10).json()  # noqa: E731
     state = get("/api/state")
     human = {k: v for k, v in get("/api/human").items() if k != "estimate"}
-    kept = {k: state[k] for k in ("scenario", "robot", "running", "mode", "loop_mode", "faults")}
+    kept = {k: state[k] for k in ("scenario", "robot", "running", "mode", "loop_mode", "faults", "plant")}
     return {"params": get("/api/params"), "obstacles": get("/api/obstacles"), "human": human, **kept}
 
 
@@ -310,13 +319,18 @@ def with_ball(url: str) -> None:
 
 @pytest.mark.parametrize("headers", WRONG, ids=["none", "bearer+x", "no-scheme", "cookie-wrong", "cookie+x"])
 def test_every_write_without_the_token_gets_401_and_changes_nothing(guarded, headers):
+    """Every write method on every write route, with the body the route takes where it serves that
+    method; one it does not serve gets 401 too (not 405: nothing is told before the token)."""
     with_ball(guarded.url)
     before = what_writes_change(guarded.url)
     assert before["running"] and [o["id"] for o in before["obstacles"]] == ["ball"]
-    for method, path, body in WRITES:
-        response = httpx.request(method, f"{guarded.url}{path}", json=body, headers=headers, timeout=30)
-        assert response.status_code == 401, (method, path, response.status_code, response.text[:200])
-        assert TOKEN not in response.text
+    bodies = {(method, path): body for method, path, body in WRITES}
+    for path in WRITE_PATHS:
+        for method in sorted(WRITE_METHODS):
+            body = bodies.get((method, path), {})
+            response = httpx.request(method, f"{guarded.url}{path}", json=body, headers=headers, timeout=30)
+            assert response.status_code == 401, (method, path, response.status_code, response.text[:200])
+            assert TOKEN not in response.text
     assert what_writes_change(guarded.url) == before
 
 
@@ -334,20 +348,36 @@ def test_each_write_route_is_one_the_api_serves_with_the_token(guarded):
     httpx.post(f"{guarded.url}/api/control", json={"action": "play"}, headers=AUTHORIZED, timeout=10)
 
 
+def websocket_paths(routes: list) -> set[str]:
+    """The paths of the websocket routes among ``routes``, those of the routers included among them too."""
+    paths = set()
+    for route in routes:
+        if isinstance(route, WebSocketRoute):
+            paths.add(route.path)
+        paths |= websocket_paths(getattr(getattr(route, "original_router", None), "routes", []))
+    return paths
+
+
+def test_each_websocket_is_one_the_api_serves():
+    """WEBSOCKETS names every websocket route of the API (a websocket added later is added here too)."""
+    session = Session(scenario.read("s1-vertical"))
+    api = create_api(session, ControlLoop(session))
+    assert websocket_paths(api.routes) == set(WEBSOCKETS)
+    api.state.context.runs.shutdown()
+
+
 @pytest.mark.parametrize("headers", WRONG, ids=["none", "bearer+x", "no-scheme", "cookie-wrong", "cookie+x"])
-def test_the_apis_websockets_refuse_a_client_without_the_token(guarded, headers):
-    """The stream closes with 1008 before any state (docs/api.md); the tracker's handshake gets 403,
-    so no body it sends reaches the person."""
+def test_every_websocket_without_the_token_is_refused_at_its_handshake(guarded, headers):
+    """No websocket opens without the token (docs/api.md): the handshake gets 403, so no state is
+    sent and no body a tracker sends reaches the person; with the token, each works."""
     base = f"ws://127.0.0.1:{guarded.api_port}"
-    for path in ("/api/stream", "/api/stream?token=wrong"):
-        with connect(f"{base}{path}", additional_headers=headers, open_timeout=10) as websocket:
-            with pytest.raises(ConnectionClosed) as closed:
-                websocket.recv(timeout=10)
-        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008, path
-    for path in ("/api/tracker", "/api/tracker?token=wrong"):
-        with pytest.raises(InvalidStatus) as refused:
-            connect(f"{base}{path}", additional_headers=headers, open_timeout=10)
-        assert refused.value.response.status_code == 403, path
+    for path in WEBSOCKETS:
+        for query in ("", "?token=wrong"):
+            with pytest.raises(InvalidStatus) as refused:
+                connect(f"{base}{path}{query}", additional_headers=headers, open_timeout=10)
+            assert refused.value.response.status_code == 403, (path, query)
+    with connect(f"{base}/api/stream", additional_headers=AUTHORIZED, open_timeout=10) as stream:
+        assert "q" in stream.recv(timeout=10)
     with connect(f"{base}/api/tracker", additional_headers=AUTHORIZED, open_timeout=10) as tracker:
         tracker.send('{"eye": [0.0, 0.0], "gaze": [1.0, 0.0, 0.0]}')  # with the token: answered, naming the field
         assert "eye" in tracker.recv(timeout=10)

@@ -19,18 +19,18 @@ import viser
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
-from app import person
+from app import person_pose
 from app.loop import ControlLoop
 from app.session import Session
 from app.tracker import STILL_EYE, STILL_GAZE, Source
 from app.tuning import Tuner
-from app.viewer import Viewer
+from app.view import Viewer
 from solver import scenario
 from solver.person import JOINTS
 from tests.app_server import ROOT, AppProcess
 
 STILL = {"eye": list(STILL_EYE), "gaze": list(STILL_GAZE)}
-STILL_BODY = person.standing_body(STILL)
+STILL_BODY = person_pose.standing_body(STILL)
 RATE = 30.0  # [Hz] the tracker's
 TOKEN = "tracker-test-token"
 
@@ -227,7 +227,7 @@ def test_the_controller_sees_the_estimate_and_a_drag_restarts_it():
     server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
     try:
         viewer = Viewer(server, session, ControlLoop(session), Tuner(session))
-        position, wxyz = person.frame(session.human_pose())
+        position, wxyz = person_pose.frame(session.human_pose())
         viewer._person_moved(position + [0.5, 0.0, 0.0], wxyz)  # dragged 50 cm along +x
     finally:
         server.stop()

@@ -14,6 +14,7 @@ import pytest
 
 from solver import runner, scenario
 from solver.errors import ScenarioError
+from solver.files import asset
 from solver.tune import tune
 from solver.tune.family import expand_family
 from solver.tune.report import plot_importance, plot_pareto, write_best, write_table
@@ -386,11 +387,11 @@ def test_cli_refuses_an_output_it_cannot_write_before_the_study(tmp_path, monkey
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plain", "spec.json", "taken.json"]
 
 
-def test_shipped_example_specs_are_valid():
-    specs = sorted((ROOT / "assets" / "tune").glob("*.json"))
-    assert specs
-    for path in specs:
-        assert read_spec(path).name
+def test_shipped_example_specs_are_valid_and_read_by_name():
+    names = sorted(p.name.removesuffix(".json") for p in asset("tune").iterdir())
+    assert "s4-gaze" in names
+    for name in names:
+        assert read_spec(name).name == name
 
 
 def test_equal_settings_run_once(monkeypatch):

@@ -1,5 +1,5 @@
 """The view cone: its distance against the closed form, its gradient against finite differences
-(docs/method.md §13)."""
+(docs/method.md §8)."""
 
 import numpy as np
 import pytest
@@ -70,7 +70,7 @@ def test_a_zero_half_angle_cone_is_the_ray():
 
 
 def test_the_gaze_terms_cone_gradient_in_joint_space_matches_finite_differences(robot):
-    """∇d_hᵀ = row · J_p, the row the gaze term puts in its QP (docs/method.md §7, §13)."""
+    """∇d_hᵀ = row · J_p, the row the gaze term puts in its QP (docs/method.md §7, §8)."""
     rng = np.random.default_rng(11)
     checked = 0
     for _ in range(40):

@@ -4,7 +4,7 @@
 :func:`tune` on a spec from :func:`read_spec` or :func:`validate_spec`::
 
     from solver.tune import read_spec, tune
-    result = tune(read_spec("assets/tune/s4-gaze.json"), 200, workers=2)
+    result = tune(read_spec("s4-gaze"), 200, workers=2)  # a shipped spec's name, or a spec file
     result.pareto, result.best.params, result.best_scenario(), result.importances
 
 The public names are loaded on first use, so that ``python -m solver run``, which registers

@@ -26,7 +26,7 @@ def add_parser(commands) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("spec", help="tuning spec JSON file (see assets/tune/)")
+    parser.add_argument("spec", help="tuning spec JSON file, or a shipped spec's name (s4-gaze, …)")
     parser.add_argument("--out", required=True, type=Path, help="trials table: .json, .csv or .parquet")
     parser.add_argument("--trials", type=int, help="trials to run now (default: the spec's trials)")
     parser.add_argument(

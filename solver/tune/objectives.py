@@ -43,7 +43,7 @@ METRICS = {
         Metric(
             "min_obstacle_distance", "maximize", "min", "smallest robot-obstacle distance in the run [m]", "obstacles"
         ),
-        Metric("fallbacks", "minimize", "sum", "periods where the controller fell back (docs/method.md §8)"),
+        Metric("fallbacks", "minimize", "sum", "periods where the controller fell back (docs/method.md §12)"),
     )
 }
 

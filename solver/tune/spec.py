@@ -15,7 +15,7 @@ from typing import Any
 
 from solver import scenario as scenarios
 from solver.errors import ScenarioError
-from solver.files import parse_json, read_text
+from solver.files import file_or_shipped, parse_json, read_text
 from solver.params import integer, string
 from solver.tune.family import reference_of, validate_scenarios
 from solver.tune.objectives import (
@@ -250,6 +250,9 @@ def _check_corners(spec: TuneSpec) -> None:
 
 
 def read_spec(source: str | Path) -> TuneSpec:
-    """Loads and checks a spec file; relative scenario paths in it are relative to its folder."""
-    path = Path(source)
-    return validate_spec(parse_json(read_text(path, "tuning spec")), path.parent)
+    """Loads and checks a spec: a file, or the name of a shipped one (``s4-gaze``, in ``assets/tune/``).
+
+    Relative scenario paths in a spec file are relative to its folder.
+    """
+    path = file_or_shipped(source, "tune")
+    return validate_spec(parse_json(read_text(path, "tuning spec")), path.parent if isinstance(path, Path) else None)

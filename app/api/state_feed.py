@@ -10,26 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
-import math
 from collections.abc import Callable
-from typing import Any
 
+from app.api.strict_json import to_json
 
-def finite(value: Any) -> Any:
-    """``value`` with every non-finite float (NaN, ±inf) replaced by None, for strict JSON."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [finite(v) for v in value]
-    return value
-
-
-def to_json(value: Any) -> str:
-    """Strict JSON (no NaN or Infinity tokens, which browsers' ``JSON.parse`` rejects)."""
-    return json.dumps(finite(value), separators=(",", ":"), allow_nan=False)
+STREAM_HZ = 30.0
+MAX_STREAMS = 64  # websocket clients at once; more are closed with 1013 (try again later)
 
 
 class StateFeed:
@@ -41,7 +27,7 @@ class StateFeed:
         max_clients: clients served at once; :meth:`join` refuses more.
     """
 
-    def __init__(self, read: Callable[[], dict], hz: float, max_clients: int = 64):
+    def __init__(self, read: Callable[[], dict], hz: float = STREAM_HZ, max_clients: int = MAX_STREAMS):
         self.read, self.period, self.max_clients = read, 1.0 / hz, max_clients
         self.clients = 0
         self.text = ""

@@ -105,6 +105,14 @@ class Panels:
             self.loop_mode.on_update(lambda _: self.act(lambda: session.set_loop_mode(self.loop_mode.value)))
             self.goal_mode = self.gui.add_checkbox("Goal mode (drag the target)", False)
             self.goal_mode.on_update(lambda _: on_goal_mode(self.goal_mode.value))
+            self.physics = self.gui.add_checkbox(
+                "Simulated arm (MuJoCo)",
+                session.plant_state()["kind"] == "mujoco",
+                hint="the commands drive an arm with mass, servos and contacts; the commanded arm shows as a ghost",
+            )
+            self.physics.on_update(
+                lambda _: self.act(lambda: session.set_plant("mujoco" if self.physics.value else "kinematic"))
+            )
             obstacles = self.gui.add_button_group("Obstacles", ("Add sphere", "Add box", "Remove last"))
             obstacles.on_click(
                 lambda event: self.act(
@@ -214,12 +222,20 @@ class Panels:
         if self.body.value != ("body" in self.session.human_pose()) and settled(self.body):
             self.body.value = not self.body.value
         state = self.session.state()
+        plant = state["plant"]
+        if self.physics.value != (plant["kind"] == "mujoco") and settled(self.physics):
+            self.physics.value = not self.physics.value
         if self.scenario.value != state["scenario"] and state["scenario"] in self.scenario.options:
             self.scenario.value = state["scenario"]
         text = (  # two lines that do not wrap, so that the controls below never jump
             f"**status** `{state['status']}` · **{'playing' if state['running'] else 'paused'}**  \n"
             f"period {state['solve_time_us']:.0f} µs · loop {loop_stats['loop_hz']:.0f} Hz"
         )
+        if plant["kind"] == "mujoco":
+            touched = f" on `{plant['contact_with']}`" if plant["contact_with"] else ""
+            text += f"  \ncontact {plant['contact_force']:.0f} N{touched}"
+            if plant["contact_limit_exceeded"]:
+                text += f" · **above ISO/TS 15066's {plant['contact_limit']:.0f} N**"
         if self.error:
             text += f"\n\n⚠ {self.error}"
         self.status.content = text

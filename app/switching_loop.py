@@ -1,6 +1,6 @@
-"""The live loop: the compiled loop thread where it covers the session, else the Python one.
+"""The switching loop: the compiled loop thread where it covers the session, else the Python one.
 
-The compiled loop (core/live_loop.hpp, docs/method.md §14) runs the session's periods on a C++
+The compiled loop (core/live_loop.hpp, docs/method.md §13) runs the session's periods on a C++
 thread that holds no GIL while it waits and steps, so that the servers' Python threads cannot
 delay it. A housekeeping thread here does what is not per period at :data:`HOUSEKEEPING_HZ` (and
 at once after an edit): it reads the periods the loop ran into the session's state and history,
@@ -24,12 +24,13 @@ logger = logging.getLogger(__name__)
 HOUSEKEEPING_HZ = 50.0
 # The share of each period the compiled thread spins before its deadline rather than sleep to it:
 # this kernel (PREEMPT_NONE, a VM) wakes a sleeping thread late by up to milliseconds under load,
-# a spinning one is already running (docs/method.md §14; measured in docs/core.md's live loop rows).
+# a spinning one is already running (docs/method.md §13; measured in docs/core.md's live loop rows).
 SPIN_SHARE = 0.2
 
 
-class LiveLoop:
-    """Runs ``session`` at ``1 / session.dt``: the compiled loop when it covers the session.
+class SwitchingLoop:
+    """Runs ``session`` at ``1 / session.dt``: the compiled loop (solver._core.LiveLoop) when it
+    covers the session, else :class:`app.loop.ControlLoop`.
 
     Args:
         session: the live session.

@@ -144,6 +144,10 @@ class ControlBody(Strict):
     loop_mode: Literal["back_and_forth", "once"] | None = None
 
 
+class PlantBody(Strict):
+    kind: Literal["kinematic", "mujoco"]
+
+
 class ScenarioName(Strict):
     name: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")]
 

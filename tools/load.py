@@ -1,4 +1,4 @@
-"""The load the app is measured under (tests/test_load.py, app/live_bench.py): websocket stream
+"""The load the app is measured under (tests/test_load.py, tools/live_bench.py): websocket stream
 clients and API writers and readers at fixed rates against a running app, as a GUI, a tracker
 and dashboards would load it."""
 

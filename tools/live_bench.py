@@ -1,7 +1,7 @@
-"""``python -m app.live_bench``: the live loop's period jitter under load.
+"""``python -m tools.live_bench``: the live loop's period jitter under load.
 
 For each rate, a headless app (``python -m app --headless --rate HZ``) runs for ``--seconds``
-under the load test's load (app/load.py: 20 stream clients, the tracker, obstacle and slider
+under the load test's load (tools/load.py: 20 stream clients, the tracker, obstacle and slider
 writers, the state and history readers, on threads niced 10); then its ``GET /api/health?window=``
 gives the period jitter |period − dt| (p50, p99, max) over the whole run, the missed periods
 and the rate over the loop's own clock. Before each, the machine's floor: the same compiled loop
@@ -21,10 +21,10 @@ import time
 import httpx
 import numpy as np
 
-from app.compiled_loop import SPIN_SHARE
-from app.load import Load
 from app.loop import jitter_stats
+from app.switching_loop import SPIN_SHARE
 from solver import compiled, scenario
+from tools.load import Load
 
 MAX_WINDOW = 60.0  # [s] the longest window /api/health takes
 
@@ -106,7 +106,7 @@ def floor(rate: float, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m app.live_bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m tools.live_bench", description=__doc__)
     parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 1000.0], metavar="HZ")
     parser.add_argument("--seconds", type=float, default=60.0, help="how long each rate runs under load")
     parser.add_argument(
