@@ -45,9 +45,10 @@ app: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
 
-# The fast tier for daily work: everything but the tests marked slow.
+# The fast tier for daily work: everything but the tests marked slow, on every core (pytest-xdist;
+# the whole suite stays serial: its load and live-loop tests measure the machine).
 check: $(STAMP)
-	$(VENV)/bin/python -m pytest -m "not slow"
+	$(VENV)/bin/python -m pytest -m "not slow" -n auto
 
 # What CI runs before the tests: ruff (lint and format) on the Python, clang-format on core/.
 lint: $(STAMP)
