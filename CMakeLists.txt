@@ -58,6 +58,19 @@ target_link_libraries(cobot_core PUBLIC pinocchio::pinocchio_default pinocchio::
 target_compile_options(cobot_core PRIVATE -Wall -Wextra)
 set_target_properties(cobot_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
+# cobot_plant: the MuJoCo plant (core/plant/), against the headers and library the mujoco wheel
+# ships (pyproject.toml pins the same version for running: the plant reads MuJoCo's structs).
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c "import mujoco, pathlib; print(pathlib.Path(mujoco.__file__).parent)"
+  OUTPUT_VARIABLE mujoco_dir
+  OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
+file(GLOB mujoco_library "${mujoco_dir}/libmujoco.so.*")
+add_library(cobot_plant STATIC core/plant/mujoco_plant.cpp)
+target_include_directories(cobot_plant SYSTEM PUBLIC "${mujoco_dir}/include")
+target_link_libraries(cobot_plant PUBLIC cobot_core ${mujoco_library})
+target_compile_options(cobot_plant PRIVATE -Wall -Wextra)
+set_target_properties(cobot_plant PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
 # The Python module: one binding file per domain.
 nanobind_add_module(
   _core
@@ -69,11 +82,12 @@ nanobind_add_module(
   core/python/parameters.cpp
   core/python/controller.cpp
   core/python/live_loop.cpp
+  core/python/plant.cpp
   core/python/testing.cpp)
-target_link_libraries(_core PRIVATE cobot_core)
+target_link_libraries(_core PRIVATE cobot_core cobot_plant)
 target_compile_options(_core PRIVATE -Wall -Wextra)
-# solver/_core*.so finds the wheels' libraries in site-packages/cmeel.prefix/lib.
-set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")
+# solver/_core*.so finds the wheels' libraries in site-packages/cmeel.prefix/lib and site-packages/mujoco.
+set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib;$ORIGIN/../mujoco")
 
 # The C++ example: one period of a scenario, as a robot's real-time controller would run it
 # (tests/test_core_example.py builds it in the editable build's tree and runs it).

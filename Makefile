@@ -54,7 +54,7 @@ check: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/clang-format --dry-run --Werror core/*.cpp core/*.hpp core/terms/*.cpp core/terms/*.hpp core/python/*.cpp core/python/*.hpp examples/*.cpp
+	$(VENV)/bin/clang-format --dry-run --Werror core/*.cpp core/*.hpp core/terms/*.cpp core/terms/*.hpp core/python/*.cpp core/python/*.hpp core/plant/*.cpp core/plant/*.hpp examples/*.cpp
 
 bench: $(BENCH_STAMP) $(PEERS_STAMP)
 	$(VENV)/bin/python -m solver bench $(BENCH_ARGS)

@@ -22,9 +22,20 @@ double view_angle(const Vector3& p, const Vector3& eye, const Vector3& gaze) {
   return std::atan2(std::sqrt(radial.dot(radial)), along) * (180.0 / EIGEN_PI);
 }
 
+// The person of ``scene`` at period ``k`` (runner.human_of at k·dt) into ``moved``.
+void place_person(const Scene& scene, int k, Human& moved) {
+  const int parts = scene.human.parts;
+  const Vector3 offset = scene.offsets.col(k);
+  moved.eye = scene.human.eye + offset;
+  moved.part_a.leftCols(parts) = scene.human.part_a.leftCols(parts).colwise() + offset;
+  moved.part_b.leftCols(parts) = scene.human.part_b.leftCols(parts).colwise() + offset;
+  if (scene.human.measured) moved.move_at(scene.velocities.col(k));
+}
+
 }  // namespace
 
-Run run(Controller& controller, const Follower& follower, const Vector& q0, double dt, int steps, Scene scene) {
+Run run(Controller& controller, const Follower& follower, const Vector& q0, double dt, int steps, Scene scene,
+        Plant* plant) {
   const Robot& robot = controller.robot();
   const int n = robot.nv(), rows = steps + 1;
   require(q0.size() == n, "q0 must hold one value per joint");
@@ -46,29 +57,29 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
   r.speed_scale.resize(steps);
   r.solve_time_us.resize(steps);
   r.status.reserve(steps);
+  if (plant != nullptr) {
+    r.q_command.resize(rows, n);
+    r.contact_force.setZero(rows);
+    r.contact_with.setConstant(rows, -1);
+  }
 
   const Workspace& ws = controller.workspace();
-  Human moved = scene.human;  // the person at the period's time
+  Human moved = scene.human, next = scene.human;  // the person at the period's time, and a period later
   const Human* human = scene.has_human ? &moved : nullptr;
-  const int parts = scene.human.parts;
   const HumanAwarenessParameters& gaze = controller.gaze.values;
   const SpeedSeparationParameters& ssm = controller.ssm.values;
   const RobotDescription& description = robot.description();
   FollowerState state = FollowerState::at_rest(q0);
+  Vector reading = plant != nullptr ? plant->read() : q0;  // the joints read (a plant's)
   Pairs pairs;
   Pose reference;
   for (int k = 0; k < rows; ++k) {
     r.t[k] = k * dt;
-    r.q.row(k) = state.q.transpose();
+    r.q.row(k) = (plant != nullptr ? reading : state.q).transpose();
     follower.trajectories().front().sample(state.clock, reference);
-    if (human) {  // runner.human_of at k·dt
-      const Vector3 offset = scene.offsets.col(k);
-      moved.eye = scene.human.eye + offset;
-      moved.part_a.leftCols(parts) = scene.human.part_a.leftCols(parts).colwise() + offset;
-      moved.part_b.leftCols(parts) = scene.human.part_b.leftCols(parts).colwise() + offset;
-      if (scene.human.measured) moved.move_at(scene.velocities.col(k));
-    }
+    if (human) place_person(scene, k, moved);
     if (k < steps) {
+      if (plant != nullptr) state.q = plant->controller_joints(reading);
       const auto start = std::chrono::steady_clock::now();
       const Status status = follower.step(controller, state, dt, scene.obstacles, human);
       r.solve_time_us[k] = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
@@ -76,8 +87,9 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
       r.speed_scale[k] = ws.time_scale;
       r.qd.row(k) = ws.qd.transpose();
       r.hessian_clipped_periods += ws.info.hessian_clipped > 0;
+      if (plant != nullptr) controller.kinematics(reading);  // the metrics: the joints read, not the estimate
     } else {
-      controller.kinematics(state.q);
+      controller.kinematics(plant != nullptr ? reading : state.q);
       r.qd.row(k).setZero();
     }
     // runner.measure at the period's configuration (the step's kinematics, or the last q's)
@@ -102,6 +114,16 @@ Run run(Controller& controller, const Follower& follower, const Vector& q0, doub
                                                        watch.human_speed[closest], ssm, watch.estimated);
       r.gaze_distance[k] = closest_gaze_point(p_ee, moved.eye, moved.gaze, gaze.model, gaze.half_angle).distance;
       r.view_angle[k] = view_angle(p_ee, moved.eye, moved.gaze);
+    }
+    if (plant != nullptr) {  // the command drives the plant for one period
+      r.q_command.row(k) = plant->q_command().transpose();
+      if (k < steps) {
+        if (human) place_person(scene, k + 1, next);
+        const Contact contact = plant->advance(r.qd.row(k).transpose(), human, human ? &next : nullptr);
+        r.contact_force[k] = contact.force;
+        r.contact_with[k] = contact.touched;
+        reading = plant->read();
+      }
     }
     if (k < steps) {  // the obstacles move at their own velocity, as runner.run moves them
       Obstacles& o = scene.obstacles;

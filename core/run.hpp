@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "follower.hpp"
+#include "plant.hpp"
 
 namespace cobot {
 
@@ -42,11 +43,20 @@ struct Run {
   Vector solve_time_us;             // (N) each period: the trajectories' samples and the step [µs]
   std::vector<Status> status;       // (N)
   int hessian_clipped_periods = 0;  // periods in which the second-order term clipped an eigenvalue
+  // On a plant (none for the kinematic one):
+  Matrix q_command;              // (N + 1, n) the commands integrated as sent, before the period's [rad]
+  Vector contact_force;          // (N + 1) the period's largest contact force [N]; the last 0
+  Eigen::VectorXi contact_with;  // (N + 1) what it touched (the plant's id), or -1
 };
 
 // ``steps`` periods of ``dt`` from rest at ``q0`` (the last one solves nothing: its row is the
 // configuration the run ends in, with qd = 0); the controller's state (the monitor's previous
-// scale among it) carries from period to period. Raises InvalidInput for sizes that do not fit.
-Run run(Controller& controller, const Follower& follower, const Vector& q0, double dt, int steps, Scene scene);
+// scale among it) carries from period to period. On a ``plant`` (null: the kinematic one, q +=
+// T·qd) each period's command drives the plant for the period, as solver/runner.py's reference
+// drives solver/plant.py's: the rows' q are the joints read, the controller works from
+// plant.controller_joints of them and the metrics are those of the joints read. Raises
+// InvalidInput for sizes that do not fit, PlantFailure when the plant's physics fails.
+Run run(Controller& controller, const Follower& follower, const Vector& q0, double dt, int steps, Scene scene,
+        Plant* plant = nullptr);
 
 }  // namespace cobot

@@ -14,7 +14,8 @@ core/layout.hpp (:class:`Layout`); the parameters by the names of the terms' dec
 A whole offline run (solver/runner.py) runs in the core, periods, metrics and rows alike, when the
 core covers its first period (:meth:`CompiledPeriod.covers_run`): nothing else changes between a
 run's periods but the obstacles, which the core moves at their own velocity, and the person, whose
-motion depends on time alone and reaches the core as an offset and a velocity per period.
+motion depends on time alone and reaches the core as an offset and a velocity per period. On the
+MuJoCo plant the core steps the model and data solver/plant.py built (:func:`compiled_plant`).
 """
 
 from __future__ import annotations
@@ -26,9 +27,11 @@ from typing import Any
 
 import numpy as np
 
+from solver.errors import PlantError
 from solver.geometry import Obstacle, Pairs
 from solver.kinematics import EndEffector, KinematicState
 from solver.person import Motion
+from solver.plant import MujocoPlant
 from solver.robot import RobotModel
 from solver.terms import (
     TERM_CLASSES,
@@ -117,6 +120,39 @@ def compiled_robot(robot: RobotModel):
             m_max=float(robot.m_max),
         )
     return _robots[robot]
+
+
+def plant_available() -> bool:
+    """Whether the core can step the MuJoCo plant: built, against the MuJoCo it runs with (the
+    plant reads MuJoCo's structs, whose layout is the headers' of the build)."""
+    if _core is None:
+        return False
+    import mujoco
+
+    return _core.MUJOCO_VERSION == mujoco.mj_version()
+
+
+def compiled_plant(plant: MujocoPlant, reads: int):
+    """The core's plant (core/plant/mujoco_plant.hpp) stepping ``plant``'s model and data from
+    where they are, with ``plant``'s servos, latency and estimate; the encoders' noise of
+    ``reads`` readings drawn now from ``plant``'s generator, as ``plant.read`` draws it."""
+    nv = plant.robot.nv
+    noise = plant.rng.normal(0.0, plant.noise, (reads, nv)) if plant.noise > 0 else np.zeros((reads, nv))
+    return _core.MujocoPlant(
+        model=plant.model,
+        data=plant.data,
+        q0=plant.q_command,
+        dt=plant.dt,
+        substeps=plant.substeps,
+        latency_steps=plant.latency_steps,
+        gain=plant.gain,
+        noise=noise,
+        robot_geoms=np.flatnonzero(plant.is_robot).tolist(),
+        moving_mocap=[int(mocap) for mocap, _ in plant.moving],
+        moving_center=np.array([o.center for _, o in plant.moving]).reshape(-1, 3),
+        moving_velocity=np.array([o.velocity for _, o in plant.moving]).reshape(-1, 3),
+        part_mocap=[int(mocap) for mocap in plant.part_bodies],
+    )
 
 
 def live_loop(robot: RobotModel, dt: float, spin: float):
@@ -335,30 +371,47 @@ class CompiledPeriod:
         return self.covers(terms, period)
 
     def run(
-        self, controller, q, trajectories: list[Trajectory], steps: int, first: Period, motion: Motion | None
+        self,
+        controller,
+        q,
+        trajectories: list[Trajectory],
+        steps: int,
+        first: Period,
+        motion: Motion | None,
+        plant: MujocoPlant | None = None,
     ) -> dict[str, Any]:
         """A whole offline run from rest at ``q`` (core/run.hpp): ``steps`` periods following
         ``trajectories`` (one per end effector) among ``first``'s obstacles and person, the person
         moved by ``motion`` (None: still, their velocity not measured) as offline_person.human_of moves
         them; the result's rows as arrays (t, q, qd, ee_position, …, solve_time_us; status a
-        list), the metrics of solver/runner.py's measure. ``covers_run`` is asked first."""
+        list), the metrics of solver/runner.py's measure. On ``plant`` (just built, not yet read;
+        None: the kinematic plant) the core steps it, and q_command, contact_force and
+        contact_with (what was touched, by name, or None) come back too; raises PlantError when
+        its physics fails. ``covers_run`` is asked first (and ``plant_available`` for a plant)."""
         human = first.human
         times = [k * first.dt for k in range(steps + 1)]
         still = np.zeros((steps + 1, 3))
-        return self.core.run(
-            trajectories=[compiled_trajectory(t) for t in trajectories],
-            q0=np.asarray(q, float),
-            dt=first.dt,
-            steps=steps,
-            obstacles=packed(first.obstacles),
-            has_human=human is not None,
-            eye=np.zeros(3) if human is None else human.eye,
-            gaze=np.ones(3) if human is None else human.gaze,
-            parts=parts_of(human),
-            measured=motion is not None,
-            offsets=still if motion is None else np.array([motion.offset(t) for t in times]),
-            velocities=still if motion is None else np.array([motion.velocity(t) for t in times]),
-        )
+        try:
+            rows = self.core.run(
+                trajectories=[compiled_trajectory(t) for t in trajectories],
+                q0=np.asarray(q, float),
+                dt=first.dt,
+                steps=steps,
+                obstacles=packed(first.obstacles),
+                has_human=human is not None,
+                eye=np.zeros(3) if human is None else human.eye,
+                gaze=np.ones(3) if human is None else human.gaze,
+                parts=parts_of(human),
+                measured=motion is not None,
+                offsets=still if motion is None else np.array([motion.offset(t) for t in times]),
+                velocities=still if motion is None else np.array([motion.velocity(t) for t in times]),
+                plant=None if plant is None else compiled_plant(plant, steps + 1),
+            )
+        except _core.PlantFailure as failure:
+            raise PlantError(str(failure)) from None
+        if plant is not None:
+            rows["contact_with"] = [None if g < 0 else plant.names[g] for g in rows["contact_with"].tolist()]
+        return rows
 
     def _configured(self, terms: dict[str, Term]) -> bool:
         """Pushes the parameters when a term's values were replaced since the last period; False

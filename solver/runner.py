@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from solver import compiled as compiled_core
 from solver.controller import FALLBACK_STATUSES, Controller
 from solver.geometry import Obstacle, closest_gaze_point, view_angle
 from solver.kinematics import KinematicState
@@ -69,14 +70,16 @@ ROWS = (
     "solve_time_us",
     "status",
 )
+PLANT_ROWS = ("q_command", "contact_force", "contact_with")  # on the MuJoCo plant
 
 
 def run(scenario: Scenario) -> dict[str, Any]:
     """Runs ``scenario`` offline and returns its result (docs/scenarios.md).
 
-    The whole run is compiled when the core covers it (solver/compiled.py); else its periods
-    loop here, as the reference. With a ``mujoco`` plant the periods loop here too, each the
-    controller's step then one period of the plant's physics (docs/method.md §15)."""
+    The whole run is compiled when the core covers it (solver/compiled.py), on the ``mujoco``
+    plant too (the core steps the plant's physics between its periods); else its periods loop
+    here, as the reference, each the controller's step then, with a plant, one period of the
+    plant's physics (docs/method.md §15)."""
     robot, dt = scenario.robot, scenario.dt
     controller = Controller(robot, dt, scenario.term_values())
     q = scenario.q0
@@ -87,8 +90,12 @@ def run(scenario: Scenario) -> dict[str, Any]:
     obstacles = [Obstacle.from_dict(o) for o in scenario.data["obstacles"]]
     first = _period(trajectories, 0.0, 1.0, dt, obstacles, human_of(scenario))
     kinematic = scenario.data["plant"]["kind"] == "kinematic"
-    compiled = controller.compiled is not None and not sensed(scenario) and kinematic
-    if compiled and controller.compiled.covers_run(controller.terms, first):
+    compiled = controller.compiled is not None and not sensed(scenario)
+    if (
+        compiled
+        and (kinematic or compiled_core.plant_available())
+        and controller.compiled.covers_run(controller.terms, first)
+    ):
         rows, hessian_clipped = _compiled_rows(scenario, controller, q, trajectories, steps, first)
     else:
         rows, hessian_clipped = _python_rows(scenario, controller, q, trajectories, steps, obstacles)
@@ -118,22 +125,32 @@ def _compiled_rows(
     scenario: Scenario, controller: Controller, q, trajectories, steps: int, first: Period
 ) -> tuple[dict[str, list], int]:
     """The rows of the run compiled as a whole (core/run.hpp), as lists; the person moved as
-    human_of moves them."""
-    arrays = controller.compiled.run(controller, q, trajectories, steps, first, motion_of(scenario))
+    human_of moves them, on the scenario's plant."""
+    plant = _plant(scenario, q, first.obstacles, OfflinePerson(scenario) if first.human is not None else None)
+    arrays = controller.compiled.run(controller, q, trajectories, steps, first, motion_of(scenario), plant)
     absent = set() if scenario.data["ssm"]["enabled"] else {"protective_distance"}
     if first.human is None:
         absent |= {"gaze_distance", "human_separation", "protective_distance", "view_angle"}
     if not first.obstacles:
         absent.add("min_obstacle_distance")
     rows: dict[str, list] = {}
-    for key in ROWS:
-        if key == "status":
+    for key in ROWS + (PLANT_ROWS if plant is not None else ()):
+        if key in ("status", "contact_with"):
             rows[key] = arrays[key]
         elif key in absent:
             rows[key] = [None] * (steps + 1)
         else:
             rows[key] = arrays[key].tolist()
     return rows, arrays["hessian_clipped_periods"]
+
+
+def _plant(scenario: Scenario, q, obstacles: list[Obstacle], person: OfflinePerson | None) -> MujocoPlant | None:
+    """The scenario's MuJoCo plant at rest at ``q`` among ``obstacles``, the true person's parts
+    moving in it; None on the kinematic plant."""
+    if scenario.data["plant"]["kind"] != "mujoco":
+        return None
+    parts = None if person is None else lambda t: person.true(t).figure().capsules()
+    return MujocoPlant(scenario.robot, q, scenario.dt, scenario.data["plant"], obstacles, parts)
 
 
 def _python_rows(
@@ -147,11 +164,9 @@ def _python_rows(
     person = OfflinePerson(scenario) if human_of(scenario) is not None else None
     if person is not None and sensed(scenario):
         rows |= {"human_speed_estimated": [], "human_speed_true": []}
-    plant = None
-    if scenario.data["plant"]["kind"] == "mujoco":
-        parts = None if person is None else lambda t: person.true(t).figure().capsules()
-        plant = MujocoPlant(robot, q, dt, scenario.data["plant"], obstacles, parts)
-        rows |= {"q_command": [], "contact_force": [], "contact_with": []}
+    plant = _plant(scenario, q, obstacles, person)
+    if plant is not None:
+        rows |= {key: [] for key in PLANT_ROWS}
         q = plant.read()
     hessian_clipped = 0
     # The trajectory's own clock: it runs at the pace the singularity guard and speed and

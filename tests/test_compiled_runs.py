@@ -11,6 +11,7 @@ import pytest
 
 from solver import compiled, offline_person, runner, scenario
 from solver.controller import Controller
+from solver.errors import PlantError
 from solver.robots import BUILT_IN, load_robot
 from solver.trajectory import Segment, Trajectory, trajectory_from_spec
 from tests.conftest import shipped
@@ -37,6 +38,9 @@ METRICS = (
 )
 Q_TOLERANCE = 1e-8
 METRIC_TOLERANCE = 1e-9
+# A plant run's contact summary, compared by assert_same_plant_result (forces within 1e-6 relative:
+# MuJoCo's contact forces of the two paths sum in their own orders).
+CONTACT_SUMMARY = ("max_contact_force", "contact_periods", "person_contacts", "contact_limit_exceeded")
 
 
 def pose(rng) -> pin.SE3:
@@ -133,7 +137,7 @@ def assert_same_result(python: dict, core: dict) -> None:
         actual = np.array([numbers(v) if isinstance(v, list) else np.nan if v is None else v for v in core[key]])
         np.testing.assert_allclose(actual, expected, rtol=METRIC_TOLERANCE, atol=METRIC_TOLERANCE, err_msg=key)
     for key, value in python["summary"].items():
-        if key != "median_solve_time_us":
+        if key != "median_solve_time_us" and key not in CONTACT_SUMMARY:
             expected = value if value is None else pytest.approx(value, rel=0, abs=METRIC_TOLERANCE)
             assert core["summary"][key] == expected, key
 
@@ -218,3 +222,72 @@ def test_a_run_the_core_cannot_make_is_refused_naming_the_input():
     ):
         with pytest.raises(ValueError, match=field):
             controller.compiled.core.run(**(inputs | change))
+
+
+# The plant's runs: the core steps MuJoCo (core/plant/mujoco_plant.cpp) as solver/plant.py does.
+PLANTS = {
+    "position servo": {"kind": "mujoco"},
+    "latency and noise": {"kind": "mujoco", "latency": 0.03, "encoder_noise": 5e-4, "seed": 7},
+    "velocity servo": {"kind": "mujoco", "servo": "velocity"},
+}
+
+
+def assert_same_plant_result(python: dict, core: dict) -> None:
+    assert_same_result(python, core)
+    np.testing.assert_allclose(np.array(core["q_command"]), np.array(python["q_command"]), rtol=0, atol=Q_TOLERANCE)
+    np.testing.assert_allclose(core["contact_force"], python["contact_force"], rtol=1e-6, atol=1e-6)
+    assert core["contact_with"] == python["contact_with"]
+    mine, theirs = core["summary"], python["summary"]
+    assert mine["max_contact_force"] == pytest.approx(theirs["max_contact_force"], rel=1e-6, abs=1e-6)
+    assert (mine["contact_periods"], mine["contact_limit_exceeded"]) == (
+        theirs["contact_periods"],
+        theirs["contact_limit_exceeded"],
+    )
+    assert mine["person_contacts"].keys() == theirs["person_contacts"].keys()
+    for part, entry in theirs["person_contacts"].items():
+        assert mine["person_contacts"][part] == {**entry, "max_force": pytest.approx(entry["max_force"], rel=1e-6)}
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+@pytest.mark.parametrize("name", ["s3-obstacle-elbow", "s5-coworker", "p3-obstacle-elbow"])
+def test_runs_on_the_mujoco_plant_give_the_same_result(name, plant):
+    assert_same_plant_result(*both_paths(dict(shipped(name), plant=PLANTS[plant])))
+
+
+def test_contacts_with_a_moving_box_and_a_walking_person_on_the_plant_give_the_same_result():
+    """The largest contact per period, what it touched, and the world's mocap bodies moving: the
+    arm pressed into a sinking lid and a person's forearm for hundreds of periods. Pressed this
+    hard the closed loop is chaotic, and the Python period's rounding (numpy's, which varies
+    with memory alignment at 1e-14 from run to run) grows to centimetres; so the reference is
+    the Python plant stepped by the compiled period, which holds the plant alone to its oracle."""
+    data = copy.deepcopy(shipped("p5-coworker"))
+    data["human"]["motion"][1]["velocity"] = [-0.5, 0.0, 0.0]  # they step into the arm
+    hand = load_robot("panda").ee_pose(np.array(data["q0"])).translation
+    lid = {"id": "lid", "shape": "box", "center": (hand + [0.0, -0.1, 0.12]).tolist(), "size": [0.3, 0.3, 0.04]}
+    lid["velocity"] = [0.0, 0.0, -0.02]
+    unguarded = {"collision": {"enabled": False}, "ssm": {"enabled": False}, "plant": PLANTS["latency and noise"]}
+    data = scenario.validate(dict(data, obstacles=[lid], **unguarded)).data
+    with mock.patch.object(compiled, "plant_available", lambda: False):
+        python = runner.run(scenario.validate(copy.deepcopy(data)))
+    with mock.patch.object(
+        compiled.CompiledPeriod, "run", autospec=True, side_effect=compiled.CompiledPeriod.run
+    ) as run:
+        core = runner.run(scenario.validate(copy.deepcopy(data)))
+    assert run.call_count == 1
+    assert_same_plant_result(python, core)
+    touched = set(core["contact_with"]) - {None}
+    assert "lid" in touched and any(w.startswith("person.") for w in touched), touched
+
+
+def test_a_plant_that_goes_unstable_in_the_core_raises_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the working folder
+    build = runner._plant
+
+    def unstable(*args):
+        plant = build(*args)
+        plant.data.qvel[:] = np.nan
+        return plant
+
+    monkeypatch.setattr(runner, "_plant", unstable)
+    with pytest.raises(PlantError, match=r"unstable at t = 0\.0\d\d s \(mjWARN_BADQVEL"):
+        runner.run(scenario.validate(dict(shipped("s1-vertical"), plant=PLANTS["position servo"])))

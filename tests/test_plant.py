@@ -178,6 +178,8 @@ def test_latency_and_encoder_noise_run_without_fallbacks():
 def test_without_the_prediction_a_latency_of_one_period_makes_the_tracking_ring(monkeypatch):
     # docs/method.md §15: the tracking of §1 corrects the whole error in one period; working from
     # joints that the commands in flight will still move, it corrects twice and rings.
+    # On the reference plant (solver/plant.py), its estimate replaced by the reading as it is.
+    monkeypatch.setattr(compiled, "plant_available", lambda: False)
     monkeypatch.setattr(MujocoPlant, "controller_joints", lambda self, reading: reading)
     result = run(shipped("s1-vertical"), plant={"kind": "mujoco", "latency": 0.01})
     assert result["summary"]["fallbacks"] > 0 or result["summary"]["max_position_error"] > 0.05

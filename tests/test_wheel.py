@@ -48,8 +48,10 @@ def installed(tmp_path_factory) -> tuple[Path, Path]:
     dependencies = Path(sysconfig.get_path("purelib"))
     # This venv's site-packages, and cmeel's line of its .pth, which adds the Pinocchio wheels' prefix.
     (site_packages / "dependencies.pth").write_text(f"{dependencies}\nimport cmeel_pth\n")
-    # The core finds Pinocchio's libraries at $ORIGIN/../cmeel.prefix/lib, as in a venv that installed pin itself.
+    # The core finds Pinocchio's libraries at $ORIGIN/../cmeel.prefix/lib and MuJoCo's at
+    # $ORIGIN/../mujoco, as in a venv that installed pin and mujoco itself.
     (site_packages / "cmeel.prefix").symlink_to(dependencies / "cmeel.prefix")
+    (site_packages / "mujoco").symlink_to(dependencies / "mujoco")
     return python, tmp_path_factory.mktemp("elsewhere")
 
 

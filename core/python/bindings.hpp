@@ -1,5 +1,5 @@
 // The Python module solver._core, one file per domain: robot.cpp, trajectory.cpp,
-// parameters.cpp, controller.cpp, live_loop.cpp, testing.cpp (solver/compiled.py is its only user).
+// parameters.cpp, controller.cpp, live_loop.cpp, plant.cpp, testing.cpp (solver/compiled.py is its only user).
 #pragma once
 
 #include <nanobind/eigen/dense.h>
@@ -13,6 +13,7 @@
 
 #include "../controller.hpp"
 #include "../layout.hpp"
+#include "../plant.hpp"
 
 namespace cobot::python {
 
@@ -68,6 +69,9 @@ void bind_trajectory(nb::module_& m);
 void bind_parameters(nb::module_& m);
 nb::class_<Core> bind_controller(nb::module_& m);
 void bind_live_loop(nb::module_& m);
+void bind_plant(nb::module_& m);
+// The plant of a MujocoPlant object (plant.cpp), null for None.
+Plant* plant_of(nb::handle plant);
 void bind_testing(nb::module_& m, nb::class_<Core>& controller);
 
 }  // namespace cobot::python

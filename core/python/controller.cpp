@@ -180,7 +180,7 @@ nb::class_<Core> bind_controller(nb::module_& m) {
           "run",
           [](Core& core, const std::vector<Trajectory>& trajectories, const Vector& q0, double dt, int steps,
              MatrixIn obstacles, bool has_human, const Vector& eye, const Vector& gaze, MatrixIn parts, bool measured,
-             MatrixIn offsets, MatrixIn velocities) {
+             MatrixIn offsets, MatrixIn velocities, nb::object plant_object) {
             require(eye.size() == 3 && gaze.size() == 3, "eye and gaze must hold 3 values");
             require(offsets.cols() == 3 && velocities.cols() == 3, "offsets and velocities must be (N + 1, 3)");
             Scene scene;
@@ -192,10 +192,11 @@ nb::class_<Core> bind_controller(nb::module_& m) {
             scene.offsets = offsets.transpose();
             scene.velocities = velocities.transpose();
             const Follower follower(trajectories);
+            Plant* plant = plant_of(plant_object);
             Run r;
             {
               nb::gil_scoped_release released;
-              r = run(core.controller, follower, q0, dt, steps, std::move(scene));
+              r = run(core.controller, follower, q0, dt, steps, std::move(scene), plant);
             }
             nb::list status;
             for (Status s : r.status) status.append(status_name(s));
@@ -216,15 +217,22 @@ nb::class_<Core> bind_controller(nb::module_& m) {
             rows["solve_time_us"] = out(std::move(r.solve_time_us));
             rows["status"] = status;
             rows["hessian_clipped_periods"] = r.hessian_clipped_periods;
+            if (plant != nullptr) {
+              rows["q_command"] = out(std::move(r.q_command));
+              rows["contact_force"] = out(std::move(r.contact_force));
+              rows["contact_with"] = out(std::move(r.contact_with));
+            }
             return rows;
           },
           "trajectories"_a, "q0"_a, "dt"_a, "steps"_a, "obstacles"_a, "has_human"_a, "eye"_a, "gaze"_a, "parts"_a,
-          "measured"_a, "offsets"_a, "velocities"_a,
+          "measured"_a, "offsets"_a, "velocities"_a, "plant"_a = nb::none(),
           "A whole offline run (core/run.hpp) from rest at ``q0``: ``steps`` periods following one trajectory per "
           "end effector among the scenario's obstacles (obstacle_fields() each) and, when ``has_human``, the "
           "person at ``eye`` looking along ``gaze`` with ``parts`` (part_fields() each) at t = 0, moved by "
           "``offsets[k]`` at period k and at ``velocities[k]`` when ``measured`` ((N + 1, 3) each). Returns the "
-          "result's rows as arrays, the statuses and the periods with clipped eigenvalues.");
+          "result's rows as arrays, the statuses and the periods with clipped eigenvalues; on a ``plant`` (a "
+          "MujocoPlant; None: the kinematic one) the commands drive it, and q_command, contact_force and "
+          "contact_with (geom ids, -1 for none) come back too.");
   return cls;
 }
 

@@ -8,5 +8,6 @@ NB_MODULE(_core, m) {
   bind_parameters(m);
   nb::class_<Core> controller = bind_controller(m);
   bind_live_loop(m);
+  bind_plant(m);
   bind_testing(m, controller);
 }
