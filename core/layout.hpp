@@ -131,7 +131,9 @@ struct LiveRow {
             reference_rotation = layout.add("reference_rotation", {3, 3}), gaze_point = layout.add("gaze_point", {3}),
             robot_point = layout.add("robot_point", {3}), person_point = layout.add("person_point", {3}),
             protective = layout.add("protective"), clear_time = layout.add("clear_time"),
-            resume_scale = layout.add("resume_scale"), q = layout.add("q", {nv}), qd = layout.add("qd", {nv});
+            resume_scale = layout.add("resume_scale"), q = layout.add("q", {nv}), qd = layout.add("qd", {nv}),
+            q_command = layout.add("q_command", {nv}), contact_force = layout.add("contact_force"),
+            contact_with = layout.add("contact_with");
 };
 
 }  // namespace cobot

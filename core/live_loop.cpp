@@ -147,6 +147,13 @@ void LiveLoop::take_inputs() {
     human_.uncertainty = in.uncertainty;
     in.scene_changed = false;
   }
+  if (in.plant_changed) {
+    plant_ = std::move(in.plant);  // the plant it replaces is freed here, on the loop's thread
+    in.plant.reset();
+    in.plant_changed = false;
+    if (plant_) reading_ = plant_->read();
+    plant_person_.parts = 0;
+  }
   if (in.loop_mode_changed) {
     back_and_forth_ = in.back_and_forth;
     in.loop_mode_changed = false;
@@ -188,16 +195,34 @@ void LiveLoop::period() {
     state_.clock = 0.0;
     ++legs_;
   }
+  // On a plant the controller works from the joints read and estimated (docs/method.md §15).
+  if (plant_) state_.q = plant_->controller_joints(reading_);
   const auto start = Clock::now();
   const Status status = follower_->step(controller_, state_, dt_, obstacles_, has_human_ ? &human_ : nullptr);
   const double solve_time_us = std::chrono::duration<double, std::micro>(Clock::now() - start).count();
+  const Contact contact = plant_ ? drive_plant() : Contact();
   state_.clock = std::min(state_.clock, trajectory_->duration());
   sim_time_ += dt_;
-  measure(status, solve_time_us);
+  measure(status, solve_time_us, contact);
   publish_row();
 }
 
-void LiveLoop::measure(Status status, double solve_time_us) {
+Contact LiveLoop::drive_plant() {
+  // The obstacles where the scene has them, the person's parts moving from where the plant last
+  // put them to where they are now (while the person is seen), one period of the command; the
+  // configuration is then the simulated joints (app/session/plant.py's _advance_plant).
+  plant_->place_obstacles(obstacles_);
+  const bool person = human_.parts > 0 && human_.parts == plant_->parts();
+  const Human* end = person ? &human_ : nullptr;
+  const Human* begin = person && plant_person_.parts == human_.parts ? &plant_person_ : end;
+  const Contact contact = plant_->advance(controller_.workspace().qd, begin, end);
+  if (person) plant_person_ = human_;
+  state_.q = plant_->q();
+  reading_ = plant_->read();
+  return contact;
+}
+
+void LiveLoop::measure(Status status, double solve_time_us, const Contact& contact) {
   // The state's metrics at the new configuration, as app/session.py's _measure.
   const KinematicState& measured = controller_.kinematics(state_.q);
   const Vector3 p_ee = measured.ee_position.col(0);
@@ -258,6 +283,9 @@ void LiveLoop::measure(Status status, double solve_time_us) {
   row[f.resume_scale] = state_.controller.resume_scale;
   put(row + f.q, state_.q.transpose());
   put(row + f.qd, ws.qd.transpose());
+  put(row + f.q_command, (plant_ ? plant_->q_command() : state_.q).transpose());
+  row[f.contact_force] = contact.force;
+  row[f.contact_with] = contact.touched;
 }
 
 void LiveLoop::publish_row() {

@@ -22,6 +22,7 @@
 #include "controller.hpp"
 #include "follower.hpp"
 #include "layout.hpp"
+#include "plant.hpp"
 
 namespace cobot {
 
@@ -54,6 +55,10 @@ struct LiveInputs {
 
   bool parameters_changed = false;
   Parameters parameters;
+
+  // What the commands drive: a plant (docs/method.md §15), or none for the kinematic one.
+  bool plant_changed = false;
+  std::shared_ptr<Plant> plant;
 };
 
 // Where the loop is, for Python: the last motion change it took, the legs it has travelled back
@@ -113,7 +118,8 @@ class LiveLoop {
   void run();
   void period();
   void take_inputs();
-  void measure(Status status, double solve_time_us);
+  void measure(Status status, double solve_time_us, const Contact& contact);
+  Contact drive_plant();
   void publish_row();
   void publish_status();
 
@@ -135,6 +141,9 @@ class LiveLoop {
   Obstacles obstacles_, person_;  // the scene's obstacles; the person's parts, still (the separation measured)
   Pairs pairs_;
   Human human_;
+  std::shared_ptr<Plant> plant_;  // none: the kinematic plant
+  Vector reading_;                // the plant's joints read for the next period
+  Human plant_person_;            // the person's parts where the plant last put them
   bool has_human_ = false, goal_mode_ = false, back_and_forth_ = true, running_ = false;
   int steps_ = 0;
   std::int64_t legs_ = 0;

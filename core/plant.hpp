@@ -4,6 +4,7 @@
 // in its own library so that cobot_core links no physics engine.
 #pragma once
 
+#include "geometry.hpp"
 #include "terms/term.hpp"
 
 namespace cobot {
@@ -24,6 +25,13 @@ class Plant {
   virtual const Vector& controller_joints(const Vector& reading) = 0;
   // The commands integrated as sent so far [rad].
   virtual const Vector& q_command() const = 0;
+  // The joints as they are, without the encoders' noise [rad].
+  virtual const Vector& q() = 0;
+  // How many of the person's parts the plant moves (advance's start and end have as many).
+  virtual int parts() const = 0;
+  // Puts the obstacles where ``obstacles`` has them now (the live session's scene, its first
+  // obstacles the ones the plant was built with, in their order).
+  virtual void place_obstacles(const Obstacles& obstacles) = 0;
   // Sends ``qd`` [rad/s] for one period and runs it, the person (null: none) moving from ``start``
   // to ``end`` over it; the period's largest contact. Raises PlantFailure when the physics fails.
   virtual Contact advance(const Vector& qd, const Human* start, const Human* end) = 0;

@@ -132,12 +132,16 @@ def plant_available() -> bool:
     return _core.MUJOCO_VERSION == mujoco.mj_version()
 
 
-def compiled_plant(plant: MujocoPlant, reads: int):
-    """The core's plant (core/plant/mujoco_plant.hpp) stepping ``plant``'s model and data from
-    where they are, with ``plant``'s servos, latency and estimate; the encoders' noise of
-    ``reads`` readings drawn now from ``plant``'s generator, as ``plant.read`` draws it."""
+def compiled_plant(plant: MujocoPlant, reads: int | None = None):
+    """The core's plant (core/plant/mujoco_plant.hpp) stepping a copy of ``plant``'s model and
+    data from where they are, with ``plant``'s servos, latency and estimate. The encoders' noise
+    of ``reads`` readings is drawn now from ``plant``'s generator, as ``plant.read`` draws it (an
+    offline run's, which the reference's equals); with ``reads`` None (a live session's) the core
+    draws it itself, and places every obstacle where the live scene has it each period."""
     nv = plant.robot.nv
-    noise = plant.rng.normal(0.0, plant.noise, (reads, nv)) if plant.noise > 0 else np.zeros((reads, nv))
+    given = reads or 0
+    noise = plant.rng.normal(0.0, plant.noise, (given, nv)) if plant.noise > 0 else np.zeros((given, nv))
+    live = reads is None
     return _core.MujocoPlant(
         model=plant.model,
         data=plant.data,
@@ -147,11 +151,14 @@ def compiled_plant(plant: MujocoPlant, reads: int):
         latency_steps=plant.latency_steps,
         gain=plant.gain,
         noise=noise,
+        noise_sigma=plant.noise if live else 0.0,
+        seed=int(plant.rng.integers(2**63)) if live else 0,
         robot_geoms=np.flatnonzero(plant.is_robot).tolist(),
         moving_mocap=[int(mocap) for mocap, _ in plant.moving],
         moving_center=np.array([o.center for _, o in plant.moving]).reshape(-1, 3),
         moving_velocity=np.array([o.velocity for _, o in plant.moving]).reshape(-1, 3),
         part_mocap=[int(mocap) for mocap in plant.part_bodies],
+        obstacle_mocap=[int(mocap) for mocap in plant.obstacle_bodies.values()] if live else [],
     )
 
 

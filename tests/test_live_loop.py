@@ -311,3 +311,57 @@ def test_a_rate_out_of_range_exits_2_naming_the_flag(rate):
         timeout=60,
     )
     assert done.returncode == 2 and "--rate" in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("name", ("s1-vertical", "s3-obstacle-elbow", "s5-coworker"))
+def test_on_the_simulated_arm_the_compiled_loop_runs_the_periods_of_the_python_loop(name, monkeypatch):
+    """The MuJoCo plant stepped in the core's loop (core/plant/) as the Python loop steps
+    solver/plant.py: the simulated joints, the commanded ones and the statuses period by period,
+    a walking coworker's body moving in the simulation too (the Python path is the oracle)."""
+    with monkeypatch.context() as m:
+        m.setenv("COBOT_BACKEND", "python")
+        reference = Session(scenario.read(name), plant="mujoco")
+    session = Session(scenario.read(name), plant="mujoco")
+    assert session.compiled_covers()
+    session.attach(compiled.live_loop(session.robot, session.dt, 0.0))
+    for k in range(300):
+        reference.tick()
+        session.live.run_periods(1)
+        session.housekeep()
+        np.testing.assert_allclose(session.q, reference.q, rtol=0, atol=1e-8, err_msg=f"period {k}")
+        np.testing.assert_allclose(session.q_command, reference.q_command, rtol=0, atol=1e-8, err_msg=f"period {k}")
+        assert session.last.status == reference.last.status, k
+    assert np.abs(session.q_command - session.q).max() > 1e-6  # a real plant: the arm lags its command
+    contact = lambda state: {k: v for k, v in state.items() if k != "q_command"}  # noqa: E731
+    assert contact(session.plant_state()) == contact(reference.plant_state())
+
+
+def test_in_the_compiled_loop_an_obstacle_moved_or_added_live_is_touched_in_the_simulation():
+    """The core's plant places the scene's obstacles each period (a box moved over the hand
+    presses on it without a rebuild), and a box added rebuilds the simulation, handed to the core
+    with the scene; avoidance off, the contacts are measured and named."""
+    session = Session(scenario.read("s1-vertical"), plant="mujoco")
+    session.patch_params({"collision": {"enabled": False}})
+    far = {"id": "lid", "shape": "box", "center": [2.0, 2.0, 2.0], "size": [0.3, 0.3, 0.05]}
+    session.add_obstacle(far)
+    session.attach(compiled.live_loop(session.robot, session.dt, 0.0))
+
+    def periods(count: int) -> list:
+        seen = []
+        for _ in range(count):
+            session.live.run_periods(1)
+            session.housekeep()
+            seen.append((session.contact.force, session.contact.touched))
+        return seen
+
+    assert all(force == 0.0 for force, _ in periods(5))
+    built = session.plant
+    hand = np.array(session.state()["ee"]["position"])
+    session.update_obstacle("lid", {**far, "center": (hand + [0.0, 0.0, 0.1]).tolist()})
+    pressed = periods(100)
+    assert session.plant is built  # moved, not rebuilt
+    assert max(force for force, _ in pressed) > 1.0 and {w for _, w in pressed} <= {"lid", None}
+    session.add_obstacle({"id": "crate", "shape": "box", "center": [2.0, -2.0, 2.0], "size": [0.1, 0.1, 0.1]})
+    periods(3)
+    assert session.plant is not built  # rebuilt at the arm's joints, the lid still on the hand
+    assert max(force for force, _ in periods(100)) > 1.0

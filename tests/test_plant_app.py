@@ -15,7 +15,7 @@ from app.session import Session
 from app.session.views import GHOST_SHOWN
 from app.tuning import Tuner
 from app.view.viewer import Viewer
-from solver import scenario
+from solver import compiled, scenario
 from solver.controller import FALLBACK_STATUSES
 from solver.errors import ScenarioError
 from solver.plant import PART_FORCE_LIMIT
@@ -39,7 +39,7 @@ def api(session: Session):
 
 def test_the_commands_drive_the_simulated_arm_which_lags_them_and_reaches_the_path():
     session = Session(scenario.read("s1-vertical"), plant="mujoco")
-    assert session.plant is not None and not session.compiled_covers()  # the Python loop steps the plant
+    assert session.plant is not None  # tick() is the Python loop's period: it steps solver/plant.py
     model = session.robot.model
     lags = []
     for _ in range(150):
@@ -97,17 +97,25 @@ def test_an_obstacle_moved_live_moves_in_the_simulation_without_a_rebuild():
 
 
 @pytest.mark.slow
-def test_a_person_who_walks_into_the_stopped_simulated_arm_is_the_only_contact():
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_a_person_who_walks_into_the_stopped_simulated_arm_is_the_only_contact(loop):
     """s5-coworker live on the plant, the coworker walking up to the hand and into it: while the
     arm moves it keeps d_s from them (coal's distances on the simulated joints), never falls back;
     it is in its protective stop before they come inside d_s, and the contact they then make
-    with it is measured, on their body, against ISO/TS 15066's limit for the part."""
+    with it is measured, on their body, against ISO/TS 15066's limit for the part. In the Python
+    loop (solver/plant.py) and in the compiled one (the core's plant, the body moved in it)."""
     session = Session(scenario.read("s5-coworker"), plant="mujoco")
     session.walk_toward_robot()
+    if loop == "compiled":
+        session.attach(compiled.live_loop(session.robot, session.dt, 0.0))
     d_s = session.controller.terms["collision"].values["d_s"]
     contacts = []
     for _ in range(300):
-        session.tick()
+        if loop == "compiled":
+            session.live.run_periods(1)
+            session.housekeep()
+        else:
+            session.tick()
         assert session.last.status not in FALLBACK_STATUSES
         parts = session.plant_parts
         person = [_capsule(a, b, r) for (a, b), r in zip(parts.ends, parts.radius)]

@@ -43,14 +43,14 @@ class CompiledBridgeMixin:
     def compiled_covers(self) -> bool:
         """Whether the compiled loop can run the session's periods now: the controller's
         compiled period covers its terms and the scene (solver/compiled.py ``covers_live``), and
-        the plant is kinematic (the simulated arm steps in the Python loop)."""
+        the core can step the plant (a kinematic one, or MuJoCo's when ``plant_available``)."""
         with self.lock:
             return self._covers(*self._scene(time.monotonic()))
 
     def _covers(self, obstacles: list[Obstacle], human: Human | None) -> bool:
         compiled_period = self.controller.compiled
         return (
-            self.plant is None
+            (self.plant is None or compiled.plant_available())
             and compiled_period is not None
             and compiled_period.covers_live(self.controller.terms, self._period_like(obstacles, human))
         )
@@ -75,7 +75,7 @@ class CompiledBridgeMixin:
             self.live = live
             self._write_parameters()
             live.set_loop_mode(self.loop_mode == "back_and_forth")
-            self._write_scene()
+            self._write_scene(plant=True)
             self._write_motion(trajectory=True, state=True)
 
     def _detach(self) -> None:
@@ -88,6 +88,8 @@ class CompiledBridgeMixin:
         live.set_motion(self.motion_sequence, running=False)
         self._await_live(adopt_running=False)
         self.live = None
+        if self.plant is not None:  # the core stepped its own copy: the Python loop's starts at the arm, at rest
+            self._rebuild_plant()
 
     def detach(self) -> None:
         with self.lock:
@@ -109,13 +111,19 @@ class CompiledBridgeMixin:
         if self.live is not None:
             self.live.set_parameters(compiled.core_parameters(self.controller.terms))
 
-    def _write_scene(self, scene: tuple[list[Obstacle], Human | None] | None = None) -> None:
+    def _write_scene(self, scene: tuple[list[Obstacle], Human | None] | None = None, plant: bool = False) -> None:
         """The period's obstacles and person (``scene``, else :meth:`_scene` now) as the compiled
         period sees them (solver/compiled.py): the person's parts and velocity, which the core
-        sweeps for the damper and monitors."""
+        sweeps for the damper and monitors. With ``plant``, or when what the simulation is made of
+        changed (app/session/plant.py), or after the session rebuilt it, the plant the commands
+        drive goes with them: the session's (rebuilt at the arm's joints when it changed), as the
+        core's copy."""
         if self.live is None:
             return
         obstacles, human = scene or self._scene(time.monotonic())
+        if self.plant is not None and self._plant_changed():
+            self._rebuild_plant()
+        plant, self.plant_fresh = plant or self.plant_fresh, False
         pose = self._pose_now()
         self.live.set_scene(
             compiled.packed(obstacles),
@@ -125,6 +133,8 @@ class CompiledBridgeMixin:
             np.array(pose["gaze"], float) if human is None else human.gaze,
             compiled.measured(human),
             0.0 if human is None else human.uncertainty,
+            replace_plant=plant,
+            plant=compiled.compiled_plant(self.plant) if plant and self.plant is not None else None,
         )
 
     def _write_motion(self, trajectory: bool = False, state: bool = False, steps: int = 0) -> None:
@@ -184,6 +194,9 @@ class CompiledBridgeMixin:
         self.protective_stops += int(np.isin(statuses, PROTECTIVE_CODES).sum())
         if len(rows):
             self._absorb(rows[-1], row)
+            if self.plant is not None:  # the largest contact of the periods read
+                self._absorb_contact(rows[:, row.index("contact_force")], rows[:, row.index("contact_with")])
+                self.q_command = rows[-1, row.index("q_command")].copy()
         if sequence == self.motion_sequence and adopt_running:
             self.running = bool(running)
         return sequence == self.motion_sequence

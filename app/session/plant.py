@@ -21,19 +21,18 @@ from solver.plant import PART_FORCE_LIMIT, Contact, MujocoPlant
 from solver.scenario import PLANTS, validate_plant
 
 
+def _shape(o: Obstacle) -> tuple:
+    """An obstacle's id, shape and geometry about its centre (a box's size and axes; a sphere's or
+    capsule's radius and ends)."""
+    if o.shape == "box":
+        return (o.id, o.shape, *np.round(np.concatenate([o.size, o.rotation.ravel()]), 9))
+    return (o.id, o.shape, o.radius, *np.round(np.concatenate([o.a - o.center, o.b - o.center]), 9))
+
+
 def _layout(obstacles: list[Obstacle], part_names: tuple[str, ...]) -> tuple:
-    """What the simulation is built with, apart from where things are: each obstacle's id, shape
-    and geometry about its centre, and the person's parts."""
-    shapes = tuple(
-        (
-            o.id,
-            o.shape,
-            o.radius,
-            *np.round(np.concatenate([o.a - o.center, o.b - o.center, o.size, o.rotation.ravel()]), 9),
-        )
-        for o in obstacles
-    )
-    return shapes, part_names
+    """What the simulation is built with, apart from where things are: each obstacle's shape
+    about its centre, and the person's parts."""
+    return tuple(_shape(o) for o in obstacles), part_names
 
 
 class PlantMixin:
@@ -55,7 +54,7 @@ class PlantMixin:
         if kind not in PLANTS:
             raise ScenarioError("kind", f"expected one of {', '.join(PLANTS)}, got {kind!r}")
         with self.lock:
-            self._detach()  # the compiled loop drives only the kinematic plant
+            self._detach()  # the compiled loop takes the new plant when it attaches again
             self.plant_spec = {**self.plant_spec, "kind": kind}
             self._rebuild_plant()
             self.version += 1
@@ -67,10 +66,25 @@ class PlantMixin:
         self.contact = Contact()
         self.plant = None
         self.plant_layout = None
+        self.plant_fresh = True  # not yet handed to the compiled loop
         if self.plant_spec["kind"] == "mujoco":
             obstacles, parts = self._plant_scene()
             self.plant = MujocoPlant(self.robot, self.q, self.dt, self.plant_spec, obstacles, self._parts_now)
             self.plant_layout = _layout(obstacles, parts.names)
+
+    def _plant_changed(self) -> bool:
+        """Whether what the simulation is made of (the obstacles' ids and shapes, the person's
+        parts) differs from what it was built with."""
+        obstacles, parts = self._plant_scene()
+        return _layout(obstacles, parts.names) != self.plant_layout
+
+    def _absorb_contact(self, forces: np.ndarray, touched: np.ndarray) -> None:
+        """The largest of the compiled loop's contacts (force [N] and geom id, -1 for none, per
+        period) as the state's ``contact``."""
+        k = int(np.argmax(forces))
+        geom = int(touched[k])
+        name = self.plant.names[geom] if 0 <= geom < len(self.plant.names) else None
+        self.contact = Contact(float(forces[k]), name)
 
     def _plant_scene(self) -> tuple[list[Obstacle], Any]:
         """The obstacles as the simulation takes them (still between periods: the session moves
@@ -91,9 +105,9 @@ class PlantMixin:
 
     def _advance_plant(self, qd: np.ndarray) -> None:
         """Drives the simulation for one period with ``qd`` [rad/s]; ``q`` becomes its joints."""
-        obstacles, parts = self._plant_scene()
-        if _layout(obstacles, parts.names) != self.plant_layout:
+        if self._plant_changed():
             self._rebuild_plant()
+        obstacles, _ = self._plant_scene()
         self.plant.place_obstacles(obstacles)
         self.contact = self.plant.advance(qd)
         self.q_command = self.plant.q_command.copy()

@@ -133,6 +133,7 @@ class Session(
         self._rebuild_plant()
         self.metrics = self._measure(self.q)
         self.version += 1
+        self._write_scene()  # the new plant with it
         self._write_motion(trajectory=True, state=True)
 
     def _follow(self, trajectory: Trajectory) -> Trajectory:

@@ -22,37 +22,72 @@ bool finite(const mjtNum* values, int count) {
 
 }  // namespace
 
-MujocoPlant::MujocoPlant(const mjModel* model, mjData* data, MujocoPlantSettings settings, const Vector& q0)
-    : model_(model), data_(data), settings_(std::move(settings)), n_(static_cast<int>(q0.size())) {
-  require(model_ != nullptr && data_ != nullptr, "the plant needs a MuJoCo model and its data");
-  require(model_->nq == n_ && model_->nv == n_ && model_->nu == 2 * n_,
+MujocoPlant::MujocoPlant(const mjModel* model, const mjData* data, MujocoPlantSettings settings, const Vector& q0)
+    : settings_(std::move(settings)),
+      n_(static_cast<int>(q0.size())),
+      random_(settings_.seed),
+      normal_(0.0, settings_.noise_sigma > 0 ? settings_.noise_sigma : 1.0) {
+  require(model != nullptr && data != nullptr, "the plant needs a MuJoCo model and its data");
+  require(model->nq == n_ && model->nv == n_ && model->nu == 2 * n_,
           "the MuJoCo model must have one hinge and two actuators (position, velocity) per joint of q0");
   require(settings_.substeps >= 1 && settings_.dt > 0.0, "substeps must be 1 or more and dt positive");
   require(settings_.latency_steps >= 0, "latency_steps must be 0 or more");
   require(settings_.noise.cols() == n_, "noise must hold one column per joint");
+  require(settings_.noise_sigma >= 0.0, "noise_sigma must be 0 or more");
   const int moving = static_cast<int>(settings_.moving_mocap.size());
   require(settings_.moving_center.cols() == moving && settings_.moving_velocity.cols() == moving,
           "one centre and one velocity per moving obstacle");
-  for (int mocap : settings_.moving_mocap)
-    require(mocap >= 0 && mocap < model_->nmocap, "a moving obstacle's mocap body");
-  for (int mocap : settings_.part_mocap) require(mocap >= 0 && mocap < model_->nmocap, "a body part's mocap body");
-  is_robot_.assign(model_->ngeom, 0);
+  const auto check_mocap = [model](const std::vector<int>& bodies, const char* what) {
+    for (int mocap : bodies) require(mocap >= 0 && mocap < model->nmocap, what);
+  };
+  check_mocap(settings_.moving_mocap, "moving_mocap: a mocap body of the model");
+  check_mocap(settings_.part_mocap, "part_mocap: a mocap body of the model");
+  check_mocap(settings_.obstacle_mocap, "obstacle_mocap: a mocap body of the model");
+  is_robot_.assign(model->ngeom, 0);
   for (int geom : settings_.robot_geoms) {
-    require(geom >= 0 && geom < model_->ngeom, "robot_geoms: a geom of the model");
+    require(geom >= 0 && geom < model->ngeom, "robot_geoms: a geom of the model");
     is_robot_[geom] = 1;
+  }
+  model_ = mj_copyModel(nullptr, model);
+  data_ = model_ != nullptr ? mj_copyData(nullptr, model_, data) : nullptr;
+  if (data_ == nullptr) {
+    mj_deleteModel(model_);
+    throw std::bad_alloc();
   }
   timestep_ = settings_.dt / settings_.substeps;
   in_flight_ = Matrix::Zero(n_, settings_.latency_steps + 1);
   applied_ = Vector::Zero(n_);
   q_command_ = target_ = estimate_ = estimated_target_ = q0;
-  reading_ = joints_ = Vector::Zero(n_);
+  reading_ = joints_ = q_ = Vector::Zero(n_);
+}
+
+MujocoPlant::~MujocoPlant() {
+  mj_deleteData(data_);
+  mj_deleteModel(model_);
 }
 
 const Vector& MujocoPlant::read() {
-  require(reads_ < settings_.noise.rows(), "the plant was read more often than its noise has rows");
-  for (int j = 0; j < n_; ++j) reading_[j] = data_->qpos[j] + settings_.noise(reads_, j);
+  const bool given = reads_ < settings_.noise.rows();
+  for (int j = 0; j < n_; ++j) {
+    const double noise = given ? settings_.noise(reads_, j) : settings_.noise_sigma > 0 ? normal_(random_) : 0.0;
+    reading_[j] = data_->qpos[j] + noise;
+  }
   ++reads_;
   return reading_;
+}
+
+const Vector& MujocoPlant::q() {
+  for (int j = 0; j < n_; ++j) q_[j] = data_->qpos[j];
+  return q_;
+}
+
+void MujocoPlant::place_obstacles(const Obstacles& obstacles) {
+  const int count = static_cast<int>(settings_.obstacle_mocap.size());
+  require(obstacles.count >= count, "the plant's obstacles come first in the scene");
+  for (int i = 0; i < count; ++i) {
+    mjtNum* position = data_->mocap_pos + 3 * settings_.obstacle_mocap[i];
+    for (int axis = 0; axis < 3; ++axis) position[axis] = obstacles.center(axis, i);
+  }
 }
 
 const Vector& MujocoPlant::controller_joints(const Vector& reading) {

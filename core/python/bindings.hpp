@@ -71,7 +71,7 @@ nb::class_<Core> bind_controller(nb::module_& m);
 void bind_live_loop(nb::module_& m);
 void bind_plant(nb::module_& m);
 // The plant of a MujocoPlant object (plant.cpp), null for None.
-Plant* plant_of(nb::handle plant);
+std::shared_ptr<Plant> plant_of(nb::handle plant);
 void bind_testing(nb::module_& m, nb::class_<Core>& controller);
 
 }  // namespace cobot::python

@@ -192,11 +192,11 @@ nb::class_<Core> bind_controller(nb::module_& m) {
             scene.offsets = offsets.transpose();
             scene.velocities = velocities.transpose();
             const Follower follower(trajectories);
-            Plant* plant = plant_of(plant_object);
+            const std::shared_ptr<Plant> plant = plant_of(plant_object);
             Run r;
             {
               nb::gil_scoped_release released;
-              r = run(core.controller, follower, q0, dt, steps, std::move(scene), plant);
+              r = run(core.controller, follower, q0, dt, steps, std::move(scene), plant.get());
             }
             nb::list status;
             for (Status s : r.status) status.append(status_name(s));

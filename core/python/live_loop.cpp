@@ -38,7 +38,8 @@ void bind_live_loop(nb::module_& m) {
       .def(
           "set_scene",
           [](LiveLoop& loop, MatrixIn obstacles, MatrixIn parts, bool human, const Vector3& eye, const Vector3& gaze,
-             bool measured, double uncertainty) {
+             bool measured, double uncertainty, bool replace_plant, nb::handle plant_object) {
+            std::shared_ptr<Plant> plant = plant_of(plant_object);
             Obstacles checked_obstacles;
             checked_obstacles.assign(obstacles);
             Human checked_human;
@@ -56,11 +57,18 @@ void bind_live_loop(nb::module_& m) {
             in->measured = measured;
             in->uncertainty = uncertainty;
             in->scene_changed = true;
+            if (replace_plant) {
+              in->plant.swap(plant);  // the plant replaced, if not yet taken, is freed below without the lock
+              in->plant_changed = true;
+            }
           },
           "obstacles"_a, "parts"_a, "human"_a, "eye"_a, "gaze"_a, "measured"_a, "uncertainty"_a,
+          "replace_plant"_a = false, "plant"_a = nb::none(),
           "The period's obstacles (obstacle_fields() each) and the person: their body's parts (part_fields() "
           "each), whether the period sees them, the eyes and gaze, whether the velocities are ``measured``, and "
-          "the estimate's position uncertainty [m]; each period sweeps the parts for the damper and monitors them.")
+          "the estimate's position uncertainty [m]; each period sweeps the parts for the damper and monitors them. "
+          "With ``replace_plant`` the commands drive ``plant`` (a MujocoPlant, built for these obstacles, the "
+          "scene's first; None: the kinematic plant) from the period that takes the scene.")
       .def(
           "set_motion",
           [](LiveLoop& loop, std::uint64_t sequence, bool running, int steps, std::optional<Trajectory> trajectory,
