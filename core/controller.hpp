@@ -73,9 +73,10 @@ struct Parameters {
 // breaks a rule across fields (the rules of solver/terms' check methods).
 void check(const Parameters& parameters);
 
-// Every matrix a period uses, created once per controller: nothing is allocated in a period
-// once the sizes are known (the obstacle count, the row count of the QP), except ProxQP's
-// workspace when it starts cold, as solver/qp.py makes a new solver then.
+// Every matrix a period uses, created once per controller: the core allocates nothing in a period
+// once the sizes are known (the obstacle count, the row count of the QP). ProxQP does: its warm
+// update copies the vectors into temporaries, its refactorisations and a cold start (as
+// solver/qp.py makes a new solver then) allocate (docs/benchmark.md's profile).
 struct Workspace {
   explicit Workspace(const Robot& robot);
 

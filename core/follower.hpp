@@ -11,8 +11,8 @@
 //
 // The caller owns the FollowerState (a plain struct: the offline run keeps one on its stack, the
 // live loop one for its session) and the obstacles and person of each period. A period allocates
-// nothing. A new path (another goal, the way back) is a new Follower; the state's clock is the
-// caller's to reset.
+// nothing of its own (ProxQP does: controller.hpp's Workspace). A new path (another goal, the way back) is a new
+// Follower; the state's clock is the caller's to reset.
 #pragma once
 
 #include <vector>
