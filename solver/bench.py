@@ -50,10 +50,15 @@ PEERS_PYTHON = ROOT / ".venv-peers" / "bin" / "python"
 PLACO_SCRIPT = Path(__file__).resolve().parent / "peers" / "placo_bench.py"
 PLACO_MISSING = "no PlaCo: .venv-peers is not set up (make bench sets it up)"
 # The peer script's variants, as the table names them.
+# The peer script's variants (solver/peers/placo_bench.py): each task on the arm's own model and
+# on the whole robot with the other joints masked, the two set-ups PlaCo's users choose between.
 PLACO_VARIANTS = {
     "frame": "PlaCo: frame task, joint + velocity limits",
     "manipulability": "PlaCo: frame + manipulability task, joint + velocity limits",
+    "frame, whole robot": "PlaCo, whole robot, other joints masked: frame task",
+    "manipulability, whole robot": "PlaCo, whole robot, other joints masked: frame + manipulability task",
 }
+PLACO_MANIPULABILITY = ("manipulability", "manipulability, whole robot")  # judged against the faster
 # A person facing the arm, 0.8 m in front of the start EE (offsets [m]; 0.46 m from the arm at the
 # closest): a full body, nine parts.
 BODY = {
@@ -479,7 +484,8 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
         path: (s4_ms[path] - s4_ms[f"{path}, one period"]) * 1e3 / (steps - 1)
         for path in ("compiled", "python", "mujoco")
     }
-    placo_us = next((r["median"] for r in rows if r["name"] == PLACO_VARIANTS["manipulability"]), None)
+    placo_medians = [r["median"] for r in rows if r["name"] in (PLACO_VARIANTS[v] for v in PLACO_MANIPULABILITY)]
+    placo_us = None if None in placo_medians or not placo_medians else min(placo_medians)
     row(f"{S4} run, {steps} periods, end to end", s4_ms["compiled"], unit="ms", note="validate + run + result rows")
     row("  on the Python path", s4_ms["python"], unit="ms", ratio=s4_ms["python"] / s4_ms["compiled"])
     plant_ratio = s4_ms["mujoco"] / s4_ms["compiled"]
@@ -494,7 +500,7 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
         "  end to end per period",
         per_period["compiled"],
         ratio=None if placo_us is None else per_period["compiled"] / placo_us,
-        note=f"({steps} − 1 period runs) / {steps - 1}; ratio: ours / PlaCo frame + manipulability",
+        note=f"({steps} − 1 period runs) / {steps - 1}; ratio: ours / PlaCo frame + manipulability (its faster set-up)",
     )
     row(
         "  per period on the Python path",

@@ -97,6 +97,8 @@ print(json.dumps({
     "variants": {
         "frame": {"median_us": 2.0, "periods_us": [1.0, 2.0, 30.0]},
         "manipulability": {"median_us": 7.0, "periods_us": [len(spec["targets"])] * 3},
+        "frame, whole robot": {"median_us": 4.0, "periods_us": [4.0]},
+        "manipulability, whole robot": {"median_us": 8.0, "periods_us": [8.0]},
     },
 }))
 """
@@ -122,7 +124,9 @@ def test_placo_rows_parse_the_peer_scripts_report(tmp_path):
     spec = bench.placo_spec(data)
     assert len(spec["targets"]) == 20 and spec["targets"][-1] != spec["start"]
     runs = [bench.placo_run(data, python=Path(sys.executable), script=script) for _ in range(2)]
-    frame, manipulability = bench.peer_rows(runs, relaxed=40.0)
+    frame, manipulability, whole_frame, whole_manipulability = bench.peer_rows(runs, relaxed=40.0)
+    assert whole_frame["name"] == bench.PLACO_VARIANTS["frame, whole robot"] and whole_frame["median"] == 4.0
+    assert whole_manipulability["median"] == 8.0 and whole_manipulability["ratio"] == 5.0
     assert frame["name"] == bench.PLACO_VARIANTS["frame"]
     assert frame["median"] == 2.0 and frame["ratio"] == 20.0  # median over both runs' periods
     assert manipulability["median"] == 20.0 and manipulability["ratio"] == 2.0  # a period per target

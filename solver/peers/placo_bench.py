@@ -16,7 +16,10 @@ library, never the ``solver`` package. It reads one JSON object on stdin::
 
 and prints one JSON object: PlaCo's version and, per variant (``frame``: the frame task with
 joint and velocity limits; ``manipulability``: the same and PlaCo's manipulability task), the
-period times [µs], their median, and the final position error [m]. A period is what the
+period times [µs], their median, and the final position error [m]. Each variant runs in the two
+set-ups PlaCo's users choose between: the arm's own model (the URDF with every other joint
+fixed: ``frame``, ``manipulability``) and the whole robot with every other joint masked from
+the solver (``frame, whole robot``, ``manipulability, whole robot``). A period is what the
 caller's controller does in one: the kinematics at q, the new target, the QP solve and the
 integration of its result.
 """
@@ -33,18 +36,20 @@ from importlib.metadata import version
 import numpy as np
 import placo
 
-VARIANTS = ("frame", "manipulability")
+TASKS = ("frame", "manipulability")
+WHOLE = ", whole robot"  # the set-up with the other joints masked, not fixed
+VARIANTS = (*TASKS, *(task + WHOLE for task in TASKS))
 
 
-def arm_urdf(path: str, joints: list[str]) -> str:
-    """The URDF's text with every joint but ``joints`` made fixed (at 0) and no geometry.
+def arm_urdf(path: str, joints: list[str] | None) -> str:
+    """The URDF's text with no geometry and, given ``joints``, every other joint made fixed (at 0).
 
     A fixed joint keeps its origin, so this is the model reduced at the neutral configuration.
     The meshes are dropped: no task here needs them, and PlaCo would look for their packages.
     """
     root = ET.parse(path).getroot()
     for joint in root.iter("joint"):
-        if joint.get("type") not in (None, "fixed") and joint.get("name") not in joints:
+        if joints is not None and joint.get("type") not in (None, "fixed") and joint.get("name") not in joints:
             joint.set("type", "fixed")
             for mimic in joint.findall("mimic"):
                 joint.remove(mimic)
@@ -56,20 +61,24 @@ def arm_urdf(path: str, joints: list[str]) -> str:
 
 
 def run_variant(spec: dict, urdf: str, variant: str) -> tuple[list[float], float]:
-    """One closed-loop run of ``variant``: the period times [µs] and the final position error [m]."""
+    """One closed-loop run of ``variant`` on the model ``urdf``: the period times [µs] and the
+    final position error [m]. On the whole robot every joint but the arm's is masked, at 0."""
     robot = placo.RobotWrapper(spec["urdf"], placo.Flags.ignore_collisions, urdf)
     for name, value in zip(spec["joints"], spec["q0"]):
         robot.set_joint(name, value)
     robot.update_kinematics()
     solver = placo.KinematicsSolver(robot)
     solver.mask_fbase(True)
+    for name in robot.joint_names():
+        if name not in spec["joints"]:
+            solver.mask_dof(name)
     solver.enable_joint_limits(True)
     solver.enable_velocity_limits(True)
     solver.dt = spec["dt"]
     targets = [np.array(target, float) for target in spec["targets"]]
     frame_task = solver.add_frame_task(spec["frame"], robot.get_T_world_frame(spec["frame"]))
     frame_task.configure("frame", "soft", 1.0, 1.0)
-    if variant == "manipulability":
+    if variant.startswith("manipulability"):
         manipulability = solver.add_manipulability_task(spec["frame"], "both", 1.0)
         manipulability.configure("manipulability", "soft", float(spec.get("manipulability_weight", 1e-3)))
     times = []
@@ -98,11 +107,12 @@ def start_error(spec: dict, urdf: str) -> float | None:
 def main() -> int:
     spec = json.load(sys.stdin)
     urdf = arm_urdf(spec["urdf"], spec["joints"])
+    whole = arm_urdf(spec["urdf"], None)
     periods: dict[str, list[float]] = {variant: [] for variant in VARIANTS}
     errors: dict[str, float] = {}
     for _ in range(int(spec.get("repeat", 1))):
         for variant in VARIANTS:
-            times, errors[variant] = run_variant(spec, urdf, variant)
+            times, errors[variant] = run_variant(spec, whole if variant.endswith(WHOLE) else urdf, variant)
             periods[variant] += times
     report = {
         "placo": version("placo"),
