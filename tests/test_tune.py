@@ -346,7 +346,21 @@ def test_cli_runs_on_local_processes_and_resumes(tmp_path):
     assert "6 in the study" in done.stdout
     assert len(list(csv.DictReader(out.open()))) == 7
     assert scenario.read(tmp_path / "r.best.json").name == "short-tuned"
-    assert (tmp_path / "r.pareto.png").exists() and (tmp_path / "r.db").exists()
+    assert (tmp_path / "r.pareto.png").exists() and (tmp_path / "r.log").exists()
+
+
+def test_cli_goes_on_with_a_study_an_earlier_version_kept_in_sqlite(tmp_path):
+    """Without --storage the study is a journal file next to --out; an SQLite study already
+    there (the default before) goes on instead of a new one starting."""
+    spec_file = tmp_path / "spec.json"
+    spec_file.write_text(json.dumps(SPEC))
+    out = tmp_path / "r.csv"
+    options = ["--trials", "2", "--workers", "0", "--quiet", "--no-plots"]
+    first = solver_cli("tune", str(spec_file), "--out", str(out), "--storage", str(tmp_path / "r.db"), *options)
+    assert first.returncode == 0, first.stderr
+    again = solver_cli("tune", str(spec_file), "--out", str(out), *options)
+    assert again.returncode == 0, again.stderr
+    assert "4 in the study" in again.stdout and not (tmp_path / "r.log").exists()
 
 
 def test_cli_makes_the_missing_folders_of_every_output(tmp_path, capsys):
@@ -358,7 +372,7 @@ def test_cli_makes_the_missing_folders_of_every_output(tmp_path, capsys):
     options = ["--trials", "2", "--workers", "0", "--quiet"]
     assert main(["tune", str(spec_file), "--out", str(out), *options]) == 0, capsys.readouterr().err
     assert json.loads(out.read_text())["summary"]["trials"] == 2
-    assert (out.parent / "s4.db").exists() and (out.parent / "s4.best.json").exists()
+    assert (out.parent / "s4.log").exists() and (out.parent / "s4.best.json").exists()
     assert (out.parent / "s4.pareto.png").exists()
     more = ["--best", str(best), "--storage", str(storage)]
     assert main(["tune", str(spec_file), "--out", str(out), *more, *options]) == 0, capsys.readouterr().err

@@ -1,6 +1,7 @@
 """``python -m solver tune SPEC.json --out RESULTS.(json|csv|parquet)``: the weight tuner's command.
 
-Writes, next to RESULTS: ``RESULTS.db`` (the resumable Optuna study, SQLite),
+Writes, next to RESULTS: ``RESULTS.log`` (the resumable Optuna study, a journal file; an earlier
+study's ``RESULTS.db`` goes on in SQLite),
 ``RESULTS.best.json`` (the best settings as a scenario), ``RESULTS.pareto.png`` and
 ``RESULTS.importance.png``. A bad spec exits 2 with one line on stderr and writes nothing.
 Ctrl-C stops after the runs in progress and still writes everything for the finished trials.
@@ -36,7 +37,7 @@ def add_parser(commands) -> None:
     parser.add_argument(
         "--storage",
         help="Optuna storage URL, SQLite file or journal file (*.log) to keep and resume the study "
-        "(default: RESULTS with .db; none: memory only)",
+        "(default: RESULTS with .log, or with .db where one is kept; none: memory only)",
     )
     parser.add_argument("--best", type=Path, help="best-settings scenario file (default: RESULTS with .best.json)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -45,6 +46,14 @@ def add_parser(commands) -> None:
 
 def _sidecar(out: Path, suffix: str) -> Path:
     return out.with_name(out.stem + suffix)
+
+
+def _default_storage(out: Path) -> Path:
+    """Where the study is kept without ``--storage``: a journal file next to RESULTS (a tenth of
+    SQLite's cost per trial written: docs/tuning.md), or the SQLite file an earlier study left
+    there, which goes on."""
+    sqlite = _sidecar(out, ".db")
+    return sqlite if sqlite.exists() else _sidecar(out, ".log")
 
 
 def run(args) -> int:
@@ -62,7 +71,7 @@ def run(args) -> int:
         raise ScenarioError("--workers", f"expected a non-negative number, got {args.workers}")
     spec = read_spec(args.spec)
     total = spec.trials if args.trials is None else args.trials
-    storage = None if args.storage == "none" else (args.storage or _sidecar(args.out, ".db"))
+    storage = None if args.storage == "none" else (args.storage or _default_storage(args.out))
     # Every file is made ready now (missing folders made): a study of hours must not end in a failed write.
     best_path = args.best or _sidecar(args.out, ".best.json")
     outputs = [(args.out, "--out"), (best_path, "--best")]
