@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from solver.kinematics import KinematicState
+from solver.least_squares import least_norm
 from solver.params import Parameter
 from solver.qp import Layout, QpBlock
 from solver.terms.base import Period, Term
@@ -164,7 +165,7 @@ class Relaxation(Term):
         holds this slack never makes the QP infeasible (docs/method.md §5.1)."""
         J, r_dot = task_rows(state, period)
         qd = np.minimum(np.maximum(period.qd_previous, period.qd_lower), period.qd_upper)
-        step = np.linalg.lstsq(J, r_dot - wanted - J @ qd, rcond=None)[0]
+        step = least_norm(J, r_dot - wanted - J @ qd, rcond=None)
         room = np.where(step > 0, period.qd_upper - qd, period.qd_lower - qd)
         moving = step != 0
         fraction = min(1.0, float(np.min(room[moving] / step[moving]))) if moving.any() else 0.0

@@ -18,6 +18,7 @@ import numpy as np
 
 from solver.geometry import Pairs, segment_pairs
 from solver.kinematics import KinematicState
+from solver.least_squares import least_norm
 from solver.params import Parameter
 from solver.qp import Layout, QpBlock
 from solver.terms.base import Human, Period, Term
@@ -166,7 +167,7 @@ class SpeedSeparation(Term):
         J, r_dot = task_rows(state, period)
         if period.references:  # the path's own velocity: a relaxed deviation held is no approach
             r_dot = r_dot - held_slack(state, period)
-        task = np.linalg.lstsq(J, r_dot, rcond=1e-10)[0] if np.isfinite(J).all() and np.isfinite(r_dot).all() else None
+        task = least_norm(J, r_dot, rcond=1e-10) if np.isfinite(J).all() and np.isfinite(r_dot).all() else None
         if task is None or not np.isfinite(watch.allowed).all() or not np.isfinite(watch.rows).all():
             return 0.0
         speeds = np.maximum(watch.rows @ task, SPEED_FLOOR)
