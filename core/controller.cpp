@@ -149,6 +149,7 @@ void Controller::configure(const Parameters& parameters) {
 
 void Controller::scene(Period& period) {
   Workspace& ws = workspace_;
+  ws.given = period.obstacles;
   ws.scene.assign(*period.obstacles);
   if (period.human != nullptr) {
     const Human& human = *period.human;
@@ -281,11 +282,13 @@ bool Controller::assemble(const Vector& q, Period period, const ControllerState&
 Status Controller::fallback_ladder(const Period& period, double alone_scale, ControllerState& state) {
   for (const Rung& rung : kFallbacks) {
     if (solve(on_rung(period, rung))) return rung.status;
-    if (rung.status == Status::ok && period.human != nullptr) {
+    const bool person_in_qp = period.separation != nullptr || obstacle_avoidance.rows_from(workspace_.given->count);
+    if (rung.status == Status::ok && period.human != nullptr && person_in_qp) {
       // Failed only because of the person (it solves without their body among the obstacles,
-      // monitoring's rows and scale): the person stops the robot.
+      // monitoring's rows and scale): the person stops the robot. A person who shapes none of
+      // the QP's rows cannot have made it fail: the ladder goes on.
       Period alone = period;
-      alone.obstacles = &workspace_.obstacles;
+      alone.obstacles = workspace_.given;
       alone.separation = nullptr;
       alone.task_scale = alone_scale;
       if (solve(alone)) {

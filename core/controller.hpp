@@ -85,6 +85,7 @@ struct Workspace {
   Matrix3x reference_positions, reference_rotations;  // r(t), likewise
   Obstacles obstacles;                                // the period's obstacles as given
   Obstacles scene;                                    // and the person's parts among them, swept (Controller::scene)
+  const Obstacles* given = nullptr;                   // this period's obstacles as its caller gave them
   Human human;
   Vector lower, upper;  // the period's box on qd
   Vector qd, z;

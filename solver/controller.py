@@ -64,6 +64,13 @@ class Command:
     time_scale: float = 1.0
 
 
+def _person_in_qp(period: Period, alone: Period, info: dict) -> bool:
+    """Whether the person shapes ``period``'s QP, as ``info`` (its blocks' info) shows: monitoring
+    runs, or the damper has a row for one of their body parts (the obstacles after ``alone``'s)."""
+    pairs = info.get("pairs")
+    return period.separation is not None or (pairs is not None and bool((pairs.obstacle >= len(alone.obstacles)).any()))
+
+
 class Controller:
     """The QP-based IK controller with every term of the method.
 
@@ -227,7 +234,8 @@ class Controller:
         the caller: the fastest braking allowed) when every rung fails. When the period fails only
         because of the person (``alone``, the period without their body among the obstacles,
         without monitoring's rows and scale, solves), the person stops the robot: the protective
-        stop, not a fallback (docs/method.md §10.1)."""
+        stop, not a fallback (docs/method.md §10.1); a person who shapes none of the QP's rows
+        cannot have made it fail, and the ladder goes on."""
         info: dict[str, Any] = {}
         for status, changes in FALLBACKS:
             if "task_scale" in changes:  # the rungs scale the task further down
@@ -235,7 +243,7 @@ class Controller:
             qd, info = self._solve(state, replace(period, **changes) if changes else period)
             if qd is not None:
                 return status, qd, info
-            if not changes and period.human is not None:
+            if not changes and period.human is not None and _person_in_qp(period, alone, info):
                 if self._solve(state, alone)[0] is not None:
                     self.protective, self.clear_time, self.resume_scale = True, 0.0, 0.0
                     return self._hold(state, period)

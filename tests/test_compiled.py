@@ -194,8 +194,9 @@ def controller_after(robot, values, backend: str, carried) -> Controller:
 
 def python_problems(robot, values, q, carried, period):
     """The QP of every rung of the Python ladder by rung: its solver is replaced by one that
-    records the problem and fails, so that every rung is assembled. With a person, the ladder also
-    asks whether the period solves without them, after the first rung: that problem is left out.
+    records the problem and fails, so that every rung is assembled. With a person who shapes the
+    QP, the ladder also asks whether the period solves without them, after the first rung: that
+    problem is left out.
     A person inside the keep-out distance starts a protective stop, whose one QP is "rung" RUNGS."""
     controller = controller_after(robot, values, "python", carried)
     problems = []
@@ -203,7 +204,7 @@ def python_problems(robot, values, q, carried, period):
         controller.step(q, period)
     if controller.protective and len(problems) == 1:
         return {RUNGS: problems[0]}
-    if period.human is not None:
+    if len(problems) == RUNGS + 1:  # the period without the person, asked after the first rung
         del problems[1]
     return dict(enumerate(problems))
 

@@ -180,3 +180,69 @@ def test_singularity_guard_slows_the_task_and_keeps_the_index_up():
 def test_guard_parameters_are_checked():
     with pytest.raises(ValueError, match="singularity.m_stop"):
         Controller(ARM, DT, {"singularity": {"m_slow": 0.1, "m_stop": 0.2}})
+
+
+# Found by test_invariants' random scenarios: strict tracking down past a ball at the elbow, a
+# person watching from over a metre away. Where the strict QP fails, the person, far beyond d_i,
+# shapes none of its rows: it is a fallback (relaxation forced), not a protective stop that
+# held the hand 1.2 mm off its path for 0.7 s because a second solve happened to converge.
+FAR_PERSON_STRICT = {
+    "name": "far-person-strict",
+    "q0": [
+        0.4593769480923225,
+        -0.19316180775476693,
+        -0.9163883181163897,
+        1.4613305495550977,
+        0.23370190886708742,
+        1.0929294130725133,
+        -0.023399259633054226,
+    ],
+    "trajectory": {"duration": 1.5, "goal": {"offset": [0.0, 0.0, -0.125]}},
+    "manipulability": {"alpha": 0.0},
+    "relaxation": {"enabled": False},
+    "human": {
+        "eye": [-0.5789250940115763, -1.3397618133737388, -0.9049487799474883],
+        "gaze": [0.6607687702830534, 0.042747400492988474, -2.388111555544528],
+        "beta": 0.0,
+    },
+    "obstacles": [
+        {
+            "id": "o0",
+            "shape": "sphere",
+            "center": [0.08266824698564793, -0.8634156335365258, -0.14799020351165426],
+            "radius": 0.05,
+        }
+    ],
+}
+
+
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_a_failure_the_person_plays_no_part_in_is_a_fallback_not_a_protective_stop(backend, monkeypatch):
+    if backend == "python":
+        monkeypatch.setenv("COBOT_BACKEND", "python")
+    result = run(FAR_PERSON_STRICT)
+    assert "relaxed" in result["status"]  # the strict QP does fail: the ladder relaxes it
+    assert "protective_stop" not in result["status"] and result["summary"]["protective_stops"] == 0
+    assert result["summary"]["min_human_separation"] > 1.0
+
+
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_a_solver_fault_with_a_person_far_away_is_a_fallback_not_a_protective_stop(backend, monkeypatch):
+    """The period's first solve fails (an injected solver fault) while the person, 2 m away,
+    shapes none of the QP's rows: the ladder goes on to its next rung; the second solve, which
+    converges, must not make the person the cause and stop the arm."""
+    controller = Controller(ARM, DT, backend=backend)
+    if backend == "compiled":
+        controller.compiled.inject_fault("fail", calls=1)
+    else:
+        real, calls = QpSolver.solve, {"n": 0}
+
+        def first_fails(self, problem):
+            calls["n"] += 1
+            return None if calls["n"] == 1 else real(self, problem)
+
+        monkeypatch.setattr(QpSolver, "solve", first_fails)
+    q = np.array(Q_HOME)
+    far = Human(ARM.ee_pose(q).translation + [2.0, 0.0, 0.0], np.array([-1.0, 0.0, 0.0]))
+    command = controller.step(q, period(q, [0.0, 0.0, 0.0005], human=far))
+    assert command.status == "relaxed" and not controller.protective

@@ -5,11 +5,19 @@ namespace cobot {
 bool CollisionAvoidance::active(const Period& period) const { return values.enabled && period.obstacles->count > 0; }
 
 Rows CollisionAvoidance::prepare(TermContext& context, const Period& period) {
+  rows_ = 0;
   if (!active(period)) return {};
   const KinematicState& state = context.state;
   capsule_pairs(state.capsule_a, state.capsule_b, context.kinematics.robot().description().capsule_radii,
                 *period.obstacles, values.d_i, pairs_);
+  rows_ = pairs_.count;
   return {0, pairs_.count};
+}
+
+bool CollisionAvoidance::rows_from(int first) const {
+  for (int p = 0; p < rows_; ++p)
+    if (pairs_.obstacle[p] >= first) return true;
+  return false;
 }
 
 bool CollisionAvoidance::block(TermContext& context, const Period& period, QpBlock& block) {

@@ -35,10 +35,14 @@ class CollisionAvoidance : public Term {
 
   Rows prepare(TermContext& context, const Period& period) override;
   bool block(TermContext& context, const Period& period, QpBlock& block) override;
+  // Whether the last period prepared made a row for an obstacle of index ``first`` or later
+  // (the person's parts, which the controller puts after the scene's obstacles).
+  bool rows_from(int first) const;
 
  private:
   bool active(const Period& period) const;
   Pairs pairs_;
+  int rows_ = 0;
 };
 
 }  // namespace cobot
