@@ -2,7 +2,8 @@
 // rcond·σ_max dropped: the one solver relaxation's return and speed and separation monitoring
 // share (docs/method.md §5.1, §10), as solver/least_squares.py computes it. A J of full row rank,
 // well conditioned, has it in closed form from the Cholesky factor of J Jᵀ, x = Jᵀ (J Jᵀ)⁻¹ rhs,
-// at about a thirtieth of an SVD's cost; elsewhere the SVD decides the rank.
+// at about a thirtieth of an SVD's cost, kept where its residual shows it accurate; elsewhere
+// the SVD decides the rank.
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -14,8 +15,8 @@ namespace cobot {
 
 class LeastSquares {
  public:
-  // solver/least_squares.py's WELL_CONDITIONED: the factor's smallest diagonal over its largest.
-  static constexpr double kWellConditioned = 1e-2;
+  // solver/least_squares.py's RESIDUAL: the closed form is kept where ‖J x − rhs‖ ≤ kResidual·‖rhs‖.
+  static constexpr double kResidual = 1e-10;
 
   // For J of ``rows`` × ``cols``; ``rcond`` as numpy's (numpy's default: ε·max(rows, cols)).
   LeastSquares(int rows, int cols, double rcond)
@@ -23,6 +24,7 @@ class LeastSquares {
         gram_(ColumnMatrix::Zero(rows, rows)),
         llt_(rows),
         y_(Vector::Zero(rows)),
+        residual_(Vector::Zero(rows)),
         coefficients_(Vector::Zero(std::min(rows, cols))),
         closed_form_(rows <= cols) {
     svd_.setThreshold(rcond);
@@ -35,13 +37,12 @@ class LeastSquares {
       gram_.noalias() = J * J.transpose();
       llt_.compute(gram_);
       if (llt_.info() == Eigen::Success) {
-        const auto diagonal = llt_.matrixLLT().diagonal();
-        if (diagonal.minCoeff() >= kWellConditioned * diagonal.maxCoeff()) {
-          y_ = rhs;
-          llt_.solveInPlace(y_);
-          x.noalias() = J.transpose() * y_;
-          return;
-        }
+        y_ = rhs;
+        llt_.solveInPlace(y_);
+        x.noalias() = J.transpose() * y_;
+        residual_.noalias() = J * x;
+        residual_ -= rhs;
+        if (residual_.norm() <= kResidual * rhs.norm()) return;
       }
     }
     svd_.compute(J);
@@ -56,7 +57,7 @@ class LeastSquares {
   Eigen::JacobiSVD<ColumnMatrix> svd_;
   ColumnMatrix gram_;
   Eigen::LLT<ColumnMatrix> llt_;
-  Vector y_, coefficients_;
+  Vector y_, residual_, coefficients_;
   bool closed_form_;
 };
 
