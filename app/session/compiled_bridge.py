@@ -88,12 +88,14 @@ class CompiledBridgeMixin:
         live.set_motion(self.motion_sequence, running=False)
         self._await_live(adopt_running=False)
         self.live = None
-        if self.plant is not None:  # the core stepped its own copy: the Python loop's starts at the arm, at rest
-            self._rebuild_plant()
 
     def detach(self) -> None:
+        """Hands the periods back to the Python loop; the core stepped its own copy of the
+        simulation, so the Python loop's starts again at the arm's joints, at rest."""
         with self.lock:
             self._detach()
+            if self.plant is not None:
+                self._rebuild_plant()
 
     def housekeep(self) -> bool:
         """What is not per period, while the compiled loop runs the periods: reads the periods
@@ -121,7 +123,7 @@ class CompiledBridgeMixin:
         if self.live is None:
             return
         obstacles, human = scene or self._scene(time.monotonic())
-        if self.plant is not None and self._plant_changed():
+        if self.plant is not None and self._plant_changed(*self._plant_scene()):
             self._rebuild_plant()
         plant, self.plant_fresh = plant or self.plant_fresh, False
         pose = self._pose_now()

@@ -72,10 +72,9 @@ class PlantMixin:
             self.plant = MujocoPlant(self.robot, self.q, self.dt, self.plant_spec, obstacles, self._parts_now)
             self.plant_layout = _layout(obstacles, parts.names)
 
-    def _plant_changed(self) -> bool:
-        """Whether what the simulation is made of (the obstacles' ids and shapes, the person's
-        parts) differs from what it was built with."""
-        obstacles, parts = self._plant_scene()
+    def _plant_changed(self, obstacles: list[Obstacle], parts) -> bool:
+        """Whether what the simulation is made of (``obstacles``' ids and shapes, the person's
+        ``parts``: :meth:`_plant_scene`) differs from what it was built with."""
         return _layout(obstacles, parts.names) != self.plant_layout
 
     def _absorb_contact(self, forces: np.ndarray, touched: np.ndarray) -> None:
@@ -105,9 +104,9 @@ class PlantMixin:
 
     def _advance_plant(self, qd: np.ndarray) -> None:
         """Drives the simulation for one period with ``qd`` [rad/s]; ``q`` becomes its joints."""
-        if self._plant_changed():
+        obstacles, parts = self._plant_scene()
+        if self._plant_changed(obstacles, parts):
             self._rebuild_plant()
-        obstacles, _ = self._plant_scene()
         self.plant.place_obstacles(obstacles)
         self.contact = self.plant.advance(qd)
         self.q_command = self.plant.q_command.copy()
