@@ -188,7 +188,9 @@ bool QpSolver::solve(QpProblem& problem, Vector& z) {
       return true;
     }
   }
-  s.qp.emplace(size, equalities, capacity, true);
+  // The KKT system with its active rows, chosen outright (solver/qp.py's QpSolver.solve says why).
+  s.qp.emplace(size, equalities, capacity, true, proxsuite::proxqp::HessianType::Dense,
+               proxsuite::proxqp::DenseBackend::PrimalDualLDLT);
   s.qp->settings.eps_abs = s.eps_abs;
   s.qp->settings.eps_rel = 0.0;
   s.qp->settings.max_iter = s.max_iter;

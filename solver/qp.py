@@ -15,6 +15,7 @@ from proxsuite import proxqp
 
 INFINITY = 1e20  # what ProxQP takes as an absent bound
 INFEASIBILITY_TOLERANCE = 1e-12  # ProxQP's eps_primal_inf and eps_dual_inf
+DENSE_BACKEND = proxqp.dense.DenseBackend.PrimalDualLDLT  # see QpSolver.solve
 
 
 class Layout:
@@ -194,7 +195,10 @@ class QpSolver:
             self._qp.solve()
             if self._solved():
                 return self._qp.results.x.copy()
-        self._qp = proxqp.dense.QP(size, n_eq, capacity, True)
+        # The KKT system with its active rows, chosen outright: ProxQP's automatic choice, a flop
+        # estimate that counts every row as active, takes the primal factorisation once the rows
+        # outnumber about three times the variables (monitoring), where that is 1.3x slower here.
+        self._qp = proxqp.dense.QP(size, n_eq, capacity, True, proxqp.dense.HessianType.Dense, DENSE_BACKEND)
         self._qp.settings.eps_abs = self.eps_abs
         self._qp.settings.eps_rel = 0.0
         self._qp.settings.max_iter = self.max_iter
