@@ -7,7 +7,6 @@
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
-#include <pinocchio/algorithm/kinematics-derivatives.hpp>
 #include <pinocchio/algorithm/model.hpp>
 #include <pinocchio/parsers/urdf.hpp>
 #include <pinocchio/spatial/explog.hpp>
@@ -97,7 +96,6 @@ struct Kinematics::Data {
   explicit Data(const pinocchio::Model& model)
       : data(model),
         scratch(model),
-        hessian(6, model.nv, model.nv),
         frame_J(6, model.nv),
         gram_llt(6),
         shifted(model.nv),
@@ -106,7 +104,6 @@ struct Kinematics::Data {
         Y(6, model.nv) {}
   pinocchio::Data data;     // at the period's configuration
   pinocchio::Data scratch;  // for other configurations (the numeric derivatives)
-  pinocchio::Data::Tensor3x hessian;
   Matrix6xd frame_J;
   Eigen::LLT<Eigen::Matrix<double, 6, 6>> gram_llt;
   Vector shifted, plus, minus;
@@ -133,13 +130,24 @@ bool gram_solve(const Matrix6xd& J, Eigen::LLT<Eigen::Matrix<double, 6, 6>>& llt
   return true;
 }
 
-// ∂m/∂q_i = m Σ_rc Y_rc ∂J_rc/∂q_i with the frame's kinematic Hessian, whose (k, j, i) entry is
-// ∂J_kj/∂q_i.
-void gradient_from_hessian(const pinocchio::Data::Tensor3x& hessian, const Matrix6xd& Y, double m, Vector& gradient) {
-  const auto n = Y.cols();
+// ∂m/∂q_i = m · trace(J⁺ ∂J/∂q_i) from J alone (solver/kinematics.py's manipulability_gradient,
+// docs/method.md §6): with column J_j = [v_j; ω_j] and Y = J⁺ᵀ the trace is
+//     ω_i · Σ_{j ≥ i} (v_j × y_v,j + ω_j × y_ω,j) + v_i · Σ_{j < i} (y_v,j × ω_j),
+// both sums running totals over the columns: O(n) where the kinematic Hessian is O(n²).
+template <class Jacobian, class Pseudoinverse>
+void gradient_from_jacobian(const Eigen::MatrixBase<Jacobian>& J, const Eigen::MatrixBase<Pseudoinverse>& Y, double m,
+                            Vector& gradient) {
+  const auto n = J.cols();
+  Vector3 ahead = Vector3::Zero();
+  for (Eigen::Index i = n - 1; i >= 0; --i) {
+    ahead += J.col(i).template head<3>().cross(Y.col(i).template head<3>()) +
+             J.col(i).template tail<3>().cross(Y.col(i).template tail<3>());
+    gradient[i] = J.col(i).template tail<3>().dot(ahead);
+  }
+  Vector3 behind = Vector3::Zero();
   for (Eigen::Index i = 0; i < n; ++i) {
-    const Eigen::Map<const Matrix6xd> dJ(hessian.data() + i * 6 * n, 6, n);
-    gradient[i] = m * (Y.array() * dJ.array()).sum();
+    gradient[i] = m * (gradient[i] + J.col(i).template head<3>().dot(behind));
+    behind += Y.col(i).template head<3>().cross(J.col(i).template tail<3>());
   }
 }
 
@@ -174,14 +182,7 @@ void Kinematics::compute(const Vector& q, KinematicState& state) {
 void Kinematics::manipulability_gradient(const KinematicState& state, Vector& gradient) {
   gradient.setZero();
   if (!state.gram_ok || state.m < 1e-12) return;
-  const pinocchio::Model& model = robot_->model_->model;
-  // data holds the Jacobians at the state's configuration (compute).
-  pinocchio::computeJointKinematicHessians(model, data_->data);
-  data_->hessian.setZero();
-  pinocchio::getFrameKinematicHessian(model, data_->data, robot_->model_->ee_ids[0], kLocalWorldAligned,
-                                      data_->hessian);
-  data_->Y = state.Y;
-  gradient_from_hessian(data_->hessian, data_->Y, state.m, gradient);
+  gradient_from_jacobian(state.J_first(), state.Y, state.m, gradient);
 }
 
 double Kinematics::manipulability_at(const Vector& q) {
@@ -201,10 +202,7 @@ void Kinematics::gradient_at(const Vector& q, Vector& gradient) {
   pinocchio::getFrameJacobian(model, scratch, robot_->model_->ee_ids[0], kLocalWorldAligned, data_->frame_J);
   double m = 0.0;
   if (!gram_solve(data_->frame_J, data_->gram_llt, m, data_->Y) || m < 1e-12) return;
-  pinocchio::computeJointKinematicHessians(model, scratch);
-  data_->hessian.setZero();
-  pinocchio::getFrameKinematicHessian(model, scratch, robot_->model_->ee_ids[0], kLocalWorldAligned, data_->hessian);
-  gradient_from_hessian(data_->hessian, data_->Y, m, gradient);
+  gradient_from_jacobian(data_->frame_J, data_->Y, m, gradient);
 }
 
 void Kinematics::numeric_manipulability_gradient(const Vector& q, Vector& gradient) {

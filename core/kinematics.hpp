@@ -80,8 +80,8 @@ class Kinematics {
   const Robot& robot() const { return *robot_; }
   // Every field of ``state`` at ``q`` (size already checked).
   void compute(const Vector& q, KinematicState& state);
-  // Exact ∇m at the state's configuration from Pinocchio's kinematic Hessian:
-  // ∂m/∂q_i = m · trace(J⁺ ∂J/∂q_i) (docs/method.md §6); zero where m < 1e-12.
+  // Exact ∇m at the state's configuration from its J alone: ∂m/∂q_i = m · trace(J⁺ ∂J/∂q_i)
+  // (docs/method.md §6); zero where m < 1e-12.
   void manipulability_gradient(const KinematicState& state, Vector& gradient);
   // ∇m by central differences of m = sqrt(det(J Jᵀ)), as the original work (docs/method.md §6).
   void numeric_manipulability_gradient(const Vector& q, Vector& gradient);
