@@ -83,7 +83,8 @@ nanobind_add_module(
   core/python/controller.cpp
   core/python/live_loop.cpp
   core/python/plant.cpp
-  core/python/testing.cpp)
+  core/python/testing.cpp
+  core/python/bench.cpp)
 target_link_libraries(_core PRIVATE cobot_core cobot_plant)
 target_compile_options(_core PRIVATE -Wall -Wextra)
 # solver/_core*.so finds the wheels' libraries in site-packages/cmeel.prefix/lib and site-packages/mujoco.

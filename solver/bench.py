@@ -18,6 +18,8 @@ import os
 import platform
 import resource
 import subprocess
+import sys
+import tempfile
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -31,7 +33,7 @@ import solver.kinematics
 import solver.terms.collision
 import solver.terms.human
 import solver.terms.manipulability
-from solver import runner, scenario
+from solver import compiled, runner, scenario
 from solver.controller import Controller
 from solver.kinematics import KinematicState, _gram_solve, manipulability_gradient, numeric_manipulability_gradient
 from solver.qp import QpSolver
@@ -81,8 +83,10 @@ TARGETS = {
     "s4-gaze run, 600 periods [ms]": ("≤", 30.0),
     "s4-gaze on the MuJoCo plant / kinematic run": ("≤", 5.0),
     "end to end per period / PlaCo frame + manipulability": ("≤", 1.0),
+    "from outside per period / PlaCo frame + manipulability": ("≤", 1.0),
 }
 S4 = "s4-gaze"  # the shipped scenario timed end to end (600 periods)
+OUTSIDE = 20  # the run timed from outside lasts this many times the bench's periods (12,000 for 600)
 
 
 def bench_scenario(
@@ -152,6 +156,19 @@ def run_s(data: dict) -> float:
     start = time.perf_counter()
     runner.run(scenario.validate(data))
     return time.perf_counter() - start
+
+
+def outside_s(data: dict) -> float:
+    """The wall time [s] of ``python -m solver run`` on ``data`` in a new process, its result file
+    written (on the compiled path, as a user runs it)."""
+    environment = {key: value for key, value in os.environ.items() if key != "COBOT_BACKEND"}
+    with tempfile.TemporaryDirectory() as directory:
+        path, out = Path(directory) / "scenario.json", Path(directory) / "result.json"
+        path.write_text(json.dumps(data))
+        command = [sys.executable, "-m", "solver", "run", str(path), "--out", str(out)]
+        start = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True, cwd=ROOT, env=environment)
+        return time.perf_counter() - start
 
 
 def one_period(data: dict) -> dict:
@@ -421,6 +438,7 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
     placo_runs: list[dict] = []
     s4 = scenario.read(S4).data
     s4_s: dict[str, list[float]] = defaultdict(list)
+    outside = {**s4, "trajectory": {**s4["trajectory"], "duration": OUTSIDE * periods * s4.get("dt", DT)}}
     for _ in range(repeat):
         for name, data in variants.items():
             start = time.perf_counter()
@@ -444,6 +462,8 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
         plant = {**s4, "plant": {"kind": "mujoco"}}  # each period the controller, then 10 physics steps
         s4_s["mujoco"].append(run_s(plant))
         s4_s["mujoco, one period"].append(run_s(one_period(plant)))
+        s4_s["outside"].append(outside_s(outside))
+        s4_s["outside, one period"].append(outside_s(one_period(s4)))
     relaxed = float(np.median(samples["relaxed"]))
     pink_us = float(np.median(samples["pink"])) if samples["pink"] else None
     split = clock.medians()
@@ -508,9 +528,26 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
         ratio=per_period["python"] / per_period["compiled"],
         note="ratio: Python / compiled",
     )
+    long_steps = OUTSIDE * periods
+    outside_us = (s4_ms["outside"] - s4_ms["outside, one period"]) * 1e3 / (long_steps - 1)
+    row(
+        "  per period from outside",
+        outside_us,
+        ratio=None if placo_us is None else outside_us / placo_us,
+        note=f"python -m solver run, result file written: ({long_steps} − 1 period runs) / {long_steps - 1}; "
+        "ratio: ours / PlaCo frame + manipulability",
+    )
     exact_us, numeric_us = gradient_us("baxter_right", np.array(configurations))
-    row("∇m exact (from J)", exact_us)
-    row("∇m numeric (2n Jacobians)", numeric_us, ratio=numeric_us / exact_us, note="ratio: numeric / exact")
+    row("∇m exact (from J), Python", exact_us)
+    row("∇m numeric (2n Jacobians), Python", numeric_us, ratio=numeric_us / exact_us, note="ratio: numeric / exact")
+    exact_core, numeric_core = compiled.gradient_times(load_robot("baxter_right"), np.array(configurations))
+    row("∇m exact (from J), in the core", exact_core)
+    row(
+        "∇m numeric (2n Jacobians), in the core",
+        numeric_core,
+        ratio=numeric_core / exact_core,
+        note="ratio: numeric / exact",
+    )
 
     by_count: dict[int, list[float]] = defaultdict(list)
     by_robot: dict[str, list[float]] = defaultdict(list)
@@ -545,7 +582,7 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
     measured = {
         "full period / pink period": None if pink_us is None else relaxed / pink_us,
         "with the body / full period": body_us / relaxed,
-        "numeric / exact gradient": numeric_us / exact_us,
+        "numeric / exact gradient": numeric_core / exact_core,
         "added per obstacle beyond d_i [µs]": per_obstacle,
         "600-period scenario [s]": scenario_median * 600 / periods,
         "s4-gaze run, 600 periods [ms]": s4_ms["compiled"],
@@ -553,6 +590,7 @@ def run(repeat: int = 5, periods: int = 600) -> dict:
         "end to end per period / PlaCo frame + manipulability": None
         if placo_us is None
         else per_period["compiled"] / placo_us,
+        "from outside per period / PlaCo frame + manipulability": None if placo_us is None else outside_us / placo_us,
     }
     targets = []
     for name, (sign, bound) in TARGETS.items():

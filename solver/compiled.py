@@ -168,6 +168,12 @@ def live_loop(robot: RobotModel, dt: float, spin: float):
     return _core.LiveLoop(compiled_robot(robot), dt, spin)
 
 
+def gradient_times(robot: RobotModel, configurations: np.ndarray) -> tuple[float, float]:
+    """Medians [µs], timed in the core, of the exact ∇m from a period's kinematics and of the
+    numeric one at each of ``configurations`` (K, n) (docs/method.md §6; the bench's row)."""
+    return _core.gradient_times(compiled_robot(robot), np.asarray(configurations, dtype=float))
+
+
 def parts_of(human: Human | None) -> np.ndarray:
     """The person's figure as the core takes it (Human::set_parts): a row of :data:`PART` per part
     (its ends, radius, velocity and spread) where they are now (velocity and spread 0 when not

@@ -44,13 +44,16 @@ def test_bench_reports_every_measurement_finite_and_positive(tmp_path, hide_pink
         "full period with the second-order term",
         "pink: frame + posture task, ProxQP",
         *bench.PLACO_VARIANTS.values(),
-        "∇m exact (from J)",
-        "∇m numeric (2n Jacobians)",
+        "∇m exact (from J), Python",
+        "∇m numeric (2n Jacobians), Python",
+        "∇m exact (from J), in the core",
+        "∇m numeric (2n Jacobians), in the core",
         *(f"{count} obstacles beyond d_i" for count in bench.OBSTACLE_COUNTS),
         "added per obstacle beyond d_i",
         "20-period scenario end to end",
         f"{bench.S4} run, 600 periods, end to end",
         "  end to end per period",
+        "  per period from outside",
         "peak memory of the process",
     ):
         assert expected in names
@@ -64,15 +67,17 @@ def test_bench_reports_every_measurement_finite_and_positive(tmp_path, hide_pink
                 assert row["name"] in bench.PLACO_VARIANTS.values() and bench.PLACO_MISSING in row["note"]
             continue
         assert math.isfinite(value), row
-        if row["name"] != "added per obstacle beyond d_i":  # a difference of two medians: may be ≤ 0
-            assert value > 0, row
-        assert row["ratio"] is None or (math.isfinite(row["ratio"]) and row["ratio"] > 0), row
+        assert row["ratio"] is None or math.isfinite(row["ratio"]), row
+        # differences of two medians, the second of two new processes: may be ≤ 0 in so short a run
+        if row["name"] not in ("added per obstacle beyond d_i", "  per period from outside"):
+            assert value > 0 and (row["ratio"] is None or row["ratio"] > 0), row
     assert [t["name"] for t in report["targets"]] == list(bench.TARGETS)
     for target in report["targets"]:
         if target["met"] is None:  # a peer that is not installed
             assert target["name"] in (
                 "full period / pink period",
                 "end to end per period / PlaCo frame + manipulability",
+                "from outside per period / PlaCo frame + manipulability",
             )
             assert target["value"] is None
         else:

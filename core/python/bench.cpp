@@ -1,8 +1,8 @@
+#include <nanobind/stl/shared_ptr.h>
+
 #include <algorithm>
 #include <chrono>
 #include <vector>
-
-#include <nanobind/stl/shared_ptr.h>
 
 #include "../kinematics.hpp"
 #include "bindings.hpp"

@@ -1,5 +1,6 @@
 // The Python module solver._core, one file per domain: robot.cpp, trajectory.cpp,
-// parameters.cpp, controller.cpp, live_loop.cpp, plant.cpp, testing.cpp (solver/compiled.py is its only user).
+// parameters.cpp, controller.cpp, live_loop.cpp, plant.cpp, testing.cpp, bench.cpp (solver/compiled.py is its
+// only user).
 #pragma once
 
 #include <nanobind/eigen/dense.h>
@@ -73,5 +74,6 @@ void bind_plant(nb::module_& m);
 // The plant of a MujocoPlant object (plant.cpp), null for None.
 std::shared_ptr<Plant> plant_of(nb::handle plant);
 void bind_testing(nb::module_& m, nb::class_<Core>& controller);
+void bind_bench(nb::module_& m);
 
 }  // namespace cobot::python

@@ -10,4 +10,5 @@ NB_MODULE(_core, m) {
   bind_live_loop(m);
   bind_plant(m);
   bind_testing(m, controller);
+  bind_bench(m);
 }
