@@ -52,14 +52,15 @@ def _on_or_above_diagonal(n: int) -> np.ndarray:
 def manipulability_gradient(J: np.ndarray, m: float | None = None, Y: np.ndarray | None = None) -> np.ndarray:
     """Exact ∇m: ∂m/∂q_i = m · trace(J⁺ ∂J/∂q_i) (docs/method.md §6, Park).
 
-    For a chain of revolute joints ∂J/∂q_i comes from J alone (Haviland & Corke 2023): with
+    For a chain of 1-DoF joints ∂J/∂q_i comes from J alone (Haviland & Corke 2023): with
     column J_j = [v_j; ω_j] at the EE in world axes, ∂J_j/∂q_i = [ω_i × v_j; ω_i × ω_j] for
     i ≤ j and [ω_j × v_i; 0] for i > j. With Y = J⁺ᵀ and the triple product the trace is
 
         Σ_{j ≥ i} ω_i · (v_j × y_v,j + ω_j × y_ω,j) + Σ_{j < i} v_i · (y_v,j × ω_j),
 
-    two n×n products instead of the n×6×n tensor ∂J/∂q. Columns of joints that do not move
-    the EE are zero in J and contribute nothing.
+    two n×n products instead of the n×6×n tensor ∂J/∂q. A prismatic joint's column has ω_j = 0
+    and the same formulas hold. Columns of joints that do not move the EE are zero in J and
+    contribute nothing.
 
     Args:
         J: 6×n EE Jacobian.

@@ -1,12 +1,14 @@
 """Every analytic derivative against central differences (docs/method.md §4, §6, §7)."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from solver.geometry import Obstacle, closest_gaze_point
 from solver.kinematics import (
     KinematicState,
     manipulability,
+    manipulability_gradient,
     manipulability_hessian,
     numeric_manipulability_gradient,
 )
@@ -70,6 +72,28 @@ def test_manipulability_gradient_matches_differences(robot):
         numeric = central_difference(lambda x: manipulability(KinematicState(robot, x).J), q, h=1e-5)
         np.testing.assert_allclose(analytic, numeric, atol=1e-7)
         np.testing.assert_allclose(numeric_manipulability_gradient(robot, q), analytic, atol=1e-6)
+
+
+def test_manipulability_gradient_holds_on_prismatic_joints():
+    """The closed form from J alone needs 1-DoF joints in a chain, not revolute ones: a prismatic
+    column has ω_j = 0 and the same ∂J/∂q_i (docs/method.md §6)."""
+    rng = np.random.default_rng(0)
+    model = pin.Model()
+    parent = 0
+    kinds = (pin.JointModelRZ, pin.JointModelPX, pin.JointModelRY, pin.JointModelRZ, pin.JointModelPZ, pin.JointModelRX)
+    for k, joint in enumerate(kinds + (pin.JointModelRY,)):  # 7 joints, so that J Jᵀ has full rank
+        placement = pin.SE3(pin.exp3(rng.normal(size=3) * 0.5), rng.normal(size=3) * 0.3)
+        parent = model.addJoint(parent, joint(), placement, f"joint{k}")
+    hand = pin.Frame("hand", parent, 0, pin.SE3(np.eye(3), np.array([0.1, 0.05, 0.2])), pin.FrameType.OP_FRAME)
+    frame, data = model.addFrame(hand), model.createData()
+
+    def jacobian(q):
+        return pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+
+    for _ in range(5):
+        q = rng.uniform(-1, 1, model.nv)
+        numeric = central_difference(lambda x: manipulability(jacobian(x)), q, h=1e-5)
+        np.testing.assert_allclose(manipulability_gradient(jacobian(q)), numeric, atol=1e-7)
 
 
 def second_differences(f, q, h):
