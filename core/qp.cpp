@@ -1,6 +1,8 @@
 // The only translation unit with ProxQP's templates.
 #include "qp.hpp"
 
+#include <algorithm>
+#include <limits>
 #include <optional>
 #include <proxsuite/proxqp/dense/dense.hpp>
 
@@ -40,14 +42,12 @@ void QpProblem::reserve(int size, int equalities, int inequalities) {
   if (wider || inequalities > C_.rows()) {
     C_.resize(std::max<Eigen::Index>(inequalities, C_.rows()), H_.cols());
     u_.resize(C_.rows());
-    l_.resize(C_.rows());
   }
   residual_.resize(std::max(A_.rows(), C_.rows()));
 }
 
 void QpProblem::start(int size, int equalities, int inequalities) {
-  // Room for the padding too: ProxQP's row capacity is a multiple of the chunk that only grows.
-  reserve(size, equalities, (inequalities + QpSolver::kRowChunk - 1) / QpSolver::kRowChunk * QpSolver::kRowChunk);
+  reserve(size, equalities, inequalities);
   size_ = size;
   equalities_ = equalities;
   inequalities_ = inequalities;
@@ -59,13 +59,6 @@ void QpProblem::start(int size, int equalities, int inequalities) {
   u().setZero();
   lower().setConstant(-kInfinity);
   upper().setConstant(kInfinity);
-}
-
-void QpProblem::pad(int capacity) {
-  if (capacity > C_.rows()) throw std::logic_error("ProxQP's row capacity exceeds the problem's buffers");
-  C_.block(inequalities_, 0, capacity - inequalities_, size_).setZero();
-  u_.segment(inequalities_, capacity - inequalities_).setConstant(kInfinity);
-  l_.head(capacity).setConstant(-kInfinity);
 }
 
 bool QpProblem::finite() const {
@@ -146,9 +139,114 @@ struct QpSolver::Impl {
   // (size, equalities, capacity) of the problem ProxQP holds; unset after a failure.
   bool warm = false;
   int size = 0, equalities = 0, capacity = 0;
+  // The rows handed to ProxQP (the problem's rows ``rows``, then empty ones up to the
+  // capacity), and the screening's scratch; all only grow.
+  Matrix C;
+  Vector u, l, norms, tightness;
+  Eigen::VectorXi rows, order;
 
   bool solved() const { return qp->results.info.status == proxsuite::proxqp::QPSolverOutput::PROXQP_SOLVED; }
+  int screen(const QpProblem& problem);
+  bool solve(QpProblem& problem, int count, Vector& z);
 };
+
+namespace {
+
+template <class Buffer>
+void grow(Buffer& buffer, Eigen::Index rows) {
+  if (buffer.rows() < rows) buffer.resize(rows);
+}
+
+}  // namespace
+
+// solver/qp.py's screened_rows: the kept rows' indices in ``rows``, in order; returns their count.
+int QpSolver::Impl::screen(const QpProblem& problem) {
+  const int m = problem.inequalities();
+  const auto C = problem.C();
+  const auto u = problem.u();
+  grow(norms, m);
+  grow(tightness, m);
+  grow(order, m);
+  grow(rows, m);
+  for (int i = 0; i < m; ++i) {
+    norms[i] = C.row(i).norm();
+    tightness[i] = norms[i] > 0.0 ? u[i] / norms[i] : -std::numeric_limits<double>::infinity();
+    order[i] = i;
+  }
+  // Tightest first, ties in row order (numpy's stable argsort), without a stable sort's buffer.
+  std::sort(order.data(), order.data() + m,
+            [&](int a, int b) { return tightness[a] < tightness[b] || (tightness[a] == tightness[b] && a < b); });
+  int count = 0;
+  for (int k = 0; k < m; ++k) {
+    const int i = order[k];
+    bool keep = true;
+    if (norms[i] > 0.0)
+      for (int t = 0; t < count && keep; ++t) {
+        const int j = rows[t];
+        keep = norms[j] == 0.0 || C.row(i).dot(C.row(j)) / (norms[i] * norms[j]) <= kScreenCosine;
+      }
+    if (keep) rows[count++] = i;
+  }
+  std::sort(rows.data(), rows.data() + count);
+  return count;
+}
+
+// ProxQP on ``problem`` with only its inequality rows ``rows.head(count)``.
+bool QpSolver::Impl::solve(QpProblem& problem, int count, Vector& z) {
+  const int size = problem.size(), equalities = problem.equalities();
+  const bool resume = warm && this->size == size && this->equalities == equalities && count <= capacity;
+  const int rows_now = resume ? capacity : (count + kRowChunk - 1) / kRowChunk * kRowChunk;
+  if (C.rows() < rows_now || C.cols() != problem.H().cols()) C.resize(std::max<Eigen::Index>(rows_now, C.rows()), size);
+  grow(u, rows_now);
+  grow(l, rows_now);
+  auto C_in = C.topLeftCorner(rows_now, size);
+  for (int k = 0; k < count; ++k) {
+    C_in.row(k) = problem.C().row(rows[k]);
+    u[k] = problem.u()[rows[k]];
+  }
+  C_in.bottomRows(rows_now - count).setZero();
+  u.segment(count, rows_now - count).setConstant(kInfinity);
+  l.head(rows_now).setConstant(-kInfinity);
+  const auto run = [&](bool first) {
+    if (first)
+      qp->init(problem.H(), problem.g(), problem.A(), problem.b(), C_in, l.head(rows_now), u.head(rows_now),
+               problem.lower(), problem.upper());
+    else
+      qp->update(problem.H(), problem.g(), problem.A(), problem.b(), C_in, l.head(rows_now), u.head(rows_now),
+                 problem.lower(), problem.upper());
+    qp->solve();
+  };
+  if (resume) {
+    run(false);
+    if (solved()) {
+      z.head(size) = qp->results.x;
+      return true;
+    }
+  }
+  // The KKT system with its active rows, chosen outright (solver/qp.py's QpSolver._solve says why).
+  qp.emplace(size, equalities, rows_now, true, proxsuite::proxqp::HessianType::Dense,
+             proxsuite::proxqp::DenseBackend::PrimalDualLDLT);
+  qp->settings.eps_abs = eps_abs;
+  qp->settings.eps_rel = 0.0;
+  qp->settings.max_iter = max_iter;
+  // ProxQP's default infeasibility test (1e-4) declares feasible QPs with a stiff slack weight
+  // and a narrow slack box infeasible after a few iterations; at this tolerance only a truly
+  // infeasible QP stops it early.
+  qp->settings.eps_primal_inf = kInfeasibilityTolerance;
+  qp->settings.eps_dual_inf = kInfeasibilityTolerance;
+  qp->settings.initial_guess = proxsuite::proxqp::InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
+  run(true);
+  if (!solved()) {
+    warm = false;
+    return false;
+  }
+  warm = true;
+  this->size = size;
+  this->equalities = equalities;
+  capacity = rows_now;
+  z.head(size) = qp->results.x;
+  return true;
+}
 
 QpSolver::QpSolver(double eps_abs, int max_iter) : impl_(std::make_unique<Impl>()) {
   impl_->eps_abs = eps_abs;
@@ -165,52 +263,23 @@ bool QpSolver::solve(QpProblem& problem, Vector& z) {
     return true;
   }
   Impl& s = *impl_;
-  const int size = problem.size(), equalities = problem.equalities(), inequalities = problem.inequalities();
-  const bool warm = s.warm && s.size == size && s.equalities == equalities && inequalities <= s.capacity;
-  const int capacity = warm ? s.capacity : (inequalities + kRowChunk - 1) / kRowChunk * kRowChunk;
-  problem.pad(capacity);
-  const auto run = [&](bool first) {
-    const auto H = problem.H();
-    const auto A = problem.A();
-    const auto C = problem.C_padded(capacity);
-    if (first)
-      s.qp->init(H, problem.g(), A, problem.b(), C, problem.l_padded(capacity), problem.u_padded(capacity),
-                 problem.lower(), problem.upper());
-    else
-      s.qp->update(H, problem.g(), A, problem.b(), C, problem.l_padded(capacity), problem.u_padded(capacity),
-                   problem.lower(), problem.upper());
-    s.qp->solve();
-  };
-  if (warm) {
-    run(false);
-    if (s.solved()) {
-      z.head(size) = s.qp->results.x;
-      return true;
+  const int m = problem.inequalities();
+  const int count = s.screen(problem);
+  if (!s.solve(problem, count, z)) return false;
+  if (count == m) return true;
+  // The rows left out, each against the solution: within ProxQP's own tolerance, it is the minimiser.
+  const auto x = z.head(problem.size());
+  bool violated = false;
+  for (int i = 0, k = 0; i < m && !violated; ++i) {
+    if (k < count && s.rows[k] == i) {
+      ++k;
+      continue;
     }
+    violated = problem.C().row(i).dot(x) - problem.u()[i] > s.eps_abs;
   }
-  // The KKT system with its active rows, chosen outright (solver/qp.py's QpSolver.solve says why).
-  s.qp.emplace(size, equalities, capacity, true, proxsuite::proxqp::HessianType::Dense,
-               proxsuite::proxqp::DenseBackend::PrimalDualLDLT);
-  s.qp->settings.eps_abs = s.eps_abs;
-  s.qp->settings.eps_rel = 0.0;
-  s.qp->settings.max_iter = s.max_iter;
-  // ProxQP's default infeasibility test (1e-4) declares feasible QPs with a stiff slack weight
-  // and a narrow slack box infeasible after a few iterations; at this tolerance only a truly
-  // infeasible QP stops it early.
-  s.qp->settings.eps_primal_inf = kInfeasibilityTolerance;
-  s.qp->settings.eps_dual_inf = kInfeasibilityTolerance;
-  s.qp->settings.initial_guess = proxsuite::proxqp::InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
-  run(true);
-  if (!s.solved()) {
-    s.warm = false;
-    return false;
-  }
-  s.warm = true;
-  s.size = size;
-  s.equalities = equalities;
-  s.capacity = capacity;
-  z.head(size) = s.qp->results.x;
-  return true;
+  if (!violated) return true;
+  for (int i = 0; i < m; ++i) s.rows[i] = i;
+  return s.solve(problem, m, z);
 }
 
 }  // namespace cobot

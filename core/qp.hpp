@@ -91,12 +91,6 @@ class QpProblem {
   auto lower() const { return lower_.head(size_); }
   auto upper() const { return upper_.head(size_); }
 
-  // The inequality rows padded with empty ones (0 ≤ +∞) up to ``capacity`` rows, for ProxQP.
-  auto C_padded(int capacity) { return C_.topLeftCorner(capacity, size_); }
-  auto u_padded(int capacity) { return u_.head(capacity); }
-  auto l_padded(int capacity) { return l_.head(capacity); }
-  void pad(int capacity);
-
   // Whether the cost and every constraint row are finite (a NaN joint makes them NaN).
   bool finite() const;
   // Largest violation of any constraint by ``z`` (0 when feasible).
@@ -104,7 +98,7 @@ class QpProblem {
 
  private:
   Matrix H_, A_, C_;
-  Vector g_, b_, u_, l_, lower_, upper_, residual_;
+  Vector g_, b_, u_, lower_, upper_, residual_;
   int size_ = 0;
   int equalities_ = 0;
   int inequalities_ = 0;
@@ -175,19 +169,25 @@ struct SolverFault {
 
 // Dense ProxQP, warm started from the previous period while the dimensions hold. The
 // inequality rows are padded with empty ones up to a capacity that only grows, in chunks of
-// kRowChunk, so that obstacle pairs coming and going do not force a cold start.
+// kRowChunk, so that obstacle pairs coming and going do not force a cold start. ProxQP first
+// sees the screened rows only (solver/qp.py's screened_rows): tightest first, a row within
+// kScreenCosine in direction of one already taken is left out, and every row goes back in when
+// the solution violates one left out.
 class QpSolver {
  public:
   static constexpr int kRowChunk = 4;
   static constexpr double kInfeasibilityTolerance = 1e-12;  // ProxQP's eps_primal_inf and eps_dual_inf
+  static constexpr double kScreenCosine = 0.999;
 
   QpSolver(double eps_abs = 1e-9, int max_iter = 200);
   ~QpSolver();
   QpSolver(const QpSolver&) = delete;
   QpSolver& operator=(const QpSolver&) = delete;
 
-  // The minimiser in ``z``, or false when ProxQP does not report it solved. Warm starts from
-  // the previous period; when that does not converge, solves again from a cold start.
+  // The minimiser in ``z``, or false when ProxQP does not report it solved. Solves with the
+  // screened rows, then with every row when a row left out is violated by more than eps_abs.
+  // Warm starts from the previous period; when that does not converge, solves again from a
+  // cold start.
   bool solve(QpProblem& problem, Vector& z);
 
   SolverFault fault;

@@ -145,6 +145,33 @@ class QpProblem:
 
 
 ROW_CHUNK = 4  # inequality rows are padded to a multiple of this (see QpSolver)
+SCREEN_COSINE = 0.999  # a row this close in direction to a tighter one is left out (see screened_rows)
+
+
+def screened_rows(C: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The rows of ``C Z ≤ u`` handed to ProxQP first, in their order (docs/method.md §2).
+
+    Rows are taken tightest first (the smallest ``u_i / ‖C_i‖``, the plane nearest Z = 0); a row
+    whose direction is within :data:`SCREEN_COSINE` of a row already taken is left out. The
+    neighbouring capsules of a link against one body part give such near-parallel rows, which
+    leave ProxQP's active KKT system nearly singular; :meth:`QpSolver.solve` puts every row back
+    when its solution violates one it left out, so the minimiser is the same. Rows of zeros are
+    always kept.
+    """
+    norms = np.linalg.norm(C, axis=1)
+    moving = norms > 0.0
+    directions = C[moving] / norms[moving, None]
+    tightness = np.full(len(u), -np.inf)
+    tightness[moving] = u[moving] / norms[moving]
+    position = np.cumsum(moving) - 1  # row i's index among the non-zero rows
+    kept, taken = [], []
+    for i in np.argsort(tightness, kind="stable"):
+        if not moving[i]:
+            kept.append(i)
+        elif not taken or (directions[taken] @ directions[position[i]]).max() <= SCREEN_COSINE:
+            kept.append(i)
+            taken.append(position[i])
+    return np.sort(np.array(kept, dtype=int))
 
 
 class QpSolver:
@@ -168,14 +195,27 @@ class QpSolver:
     def solve(self, problem: QpProblem) -> np.ndarray | None:
         """The minimiser, or None when ProxQP does not report it solved.
 
-        Warm starts from the previous period; when that does not converge (the slack
-        weights can change by orders of magnitude between periods, docs/method.md §5), it
-        solves again from a cold start before giving up.
+        ProxQP first solves with the :func:`screened_rows` only; when that solution violates
+        a row left out by more than ``eps_abs`` (ProxQP's own feasibility tolerance), it solves
+        again with every row. Warm starts from the previous period; when that does not converge
+        (the slack weights can change by orders of magnitude between periods, docs/method.md
+        §5), it solves again from a cold start before giving up.
         """
-        size, n_eq, n_in = len(problem.g), len(problem.b), len(problem.u)
+        rows = screened_rows(problem.C, problem.u)
+        z = self._solve(problem, rows)
+        if z is None or len(rows) == len(problem.u):
+            return z
+        left_out = np.setdiff1d(np.arange(len(problem.u)), rows)
+        if (problem.C[left_out] @ z - problem.u[left_out]).max() <= self.eps_abs:
+            return z
+        return self._solve(problem, np.arange(len(problem.u)))
+
+    def _solve(self, problem: QpProblem, rows: np.ndarray) -> np.ndarray | None:
+        """ProxQP on ``problem`` with only its inequality ``rows``."""
+        size, n_eq, n_in = len(problem.g), len(problem.b), len(rows)
         warm = self._dims is not None and self._dims[:2] == (size, n_eq) and n_in <= self._dims[2]
         capacity = self._dims[2] if warm else -(-n_in // ROW_CHUNK) * ROW_CHUNK
-        C, u = problem.C, problem.u
+        C, u = problem.C[rows], problem.u[rows]
         if n_in < capacity:
             C = np.vstack((C, np.zeros((capacity - n_in, size))))
             u = np.concatenate((u, np.full(capacity - n_in, INFINITY)))
@@ -197,7 +237,7 @@ class QpSolver:
                 return self._qp.results.x.copy()
         # The KKT system with its active rows, chosen outright: ProxQP's automatic choice, a flop
         # estimate that counts every row as active, takes the primal factorisation once the rows
-        # outnumber about three times the variables (monitoring), where that is 1.3x slower here.
+        # outnumber about three times the variables (monitoring), where that is 1.2x slower here.
         self._qp = proxqp.dense.QP(size, n_eq, capacity, True, proxqp.dense.HessianType.Dense, DENSE_BACKEND)
         self._qp.settings.eps_abs = self.eps_abs
         self._qp.settings.eps_rel = 0.0

@@ -1,4 +1,5 @@
-// Hooks for tests: the QP a rung assembles, injected solver faults, the swept-segment distance.
+// Hooks for tests: the QP a rung assembles, injected solver faults, the QP solver on a given
+// problem, the swept-segment distance.
 #include <nanobind/stl/string.h>
 
 #include "bindings.hpp"
@@ -43,6 +44,33 @@ void bind_testing(nb::module_& m, nb::class_<Core>& controller) {
           "kind"_a, "value"_a = 0.0, "calls"_a = -1,
           "For tests: the next ``calls`` solves (all while negative) fail (``fail``) or return ``value`` "
           "everywhere (``value``); ``none`` solves again.");
+
+  m.def(
+      "solve_qp",
+      [](MatrixIn H, const Vector& g, MatrixIn A, const Vector& b, MatrixIn C, const Vector& u, const Vector& lower,
+         const Vector& upper) -> nb::object {
+        const auto n = static_cast<int>(g.size());
+        require(H.rows() == n && H.cols() == n && A.cols() == n && C.cols() == n && lower.size() == n &&
+                    upper.size() == n && A.rows() == b.size() && C.rows() == u.size(),
+                "inconsistent QP dimensions");
+        QpProblem problem;
+        problem.start(n, static_cast<int>(b.size()), static_cast<int>(u.size()));
+        problem.H() = H;
+        problem.g() = g;
+        problem.A() = A;
+        problem.b() = b;
+        problem.C() = C;
+        problem.u() = u;
+        problem.lower() = lower;
+        problem.upper() = upper;
+        QpSolver solver;
+        Vector z(n);
+        if (!solver.solve(problem, z)) return nb::none();
+        return out(std::move(z));
+      },
+      "H"_a, "g"_a, "A"_a, "b"_a, "C"_a, "u"_a, "lower"_a, "upper"_a,
+      "For tests: the core's QpSolver (screened rows, ProxQP) on this QP from a cold start; None when "
+      "it fails.");
 
   m.def(
       "closest_points_swept",
