@@ -143,6 +143,7 @@ struct QpSolver::Impl {
   // capacity), and the screening's scratch; all only grow.
   Matrix C;
   Vector u, l, norms, tightness;
+  Vector scaled;  // H's diagonal (at least kDiagonalFloor) when ProxQP last equilibrated the problem
   Eigen::VectorXi rows, order;
 
   bool solved() const { return qp->results.info.status == proxsuite::proxqp::QPSolverOutput::PROXQP_SOLVED; }
@@ -208,12 +209,25 @@ bool QpSolver::Impl::solve(QpProblem& problem, int count, Vector& z) {
   u.segment(count, rows_now - count).setConstant(kInfinity);
   l.head(rows_now).setConstant(-kInfinity);
   const auto run = [&](bool first) {
-    if (first)
+    if (first) {
       qp->init(problem.H(), problem.g(), problem.A(), problem.b(), C_in, l.head(rows_now), u.head(rows_now),
                problem.lower(), problem.upper());
-    else
+      grow(scaled, size);
+      for (int i = 0; i < size; ++i) scaled[i] = std::max(problem.H().diagonal()[i], kDiagonalFloor);
+    } else {
+      // ProxQP's equilibration, kept from the cold start, again once a cost weight has moved
+      // by kScaleDrift since (solver/qp.py's QpSolver._solve says why).
+      bool refresh = false;
+      const auto diagonal = problem.H().diagonal();
+      for (int i = 0; i < size && !refresh; ++i) {
+        const double ratio = std::max(diagonal[i], kDiagonalFloor) / scaled[i];
+        refresh = ratio > kScaleDrift || ratio < 1.0 / kScaleDrift;
+      }
+      if (refresh)
+        for (int i = 0; i < size; ++i) scaled[i] = std::max(diagonal[i], kDiagonalFloor);
       qp->update(problem.H(), problem.g(), problem.A(), problem.b(), C_in, l.head(rows_now), u.head(rows_now),
-                 problem.lower(), problem.upper());
+                 problem.lower(), problem.upper(), refresh);
+    }
     qp->solve();
   };
   if (resume) {

@@ -172,12 +172,15 @@ struct SolverFault {
 // kRowChunk, so that obstacle pairs coming and going do not force a cold start. ProxQP first
 // sees the screened rows only (solver/qp.py's screened_rows): tightest first, a row within
 // kScreenCosine in direction of one already taken is left out, and every row goes back in when
-// the solution violates one left out.
+// the solution violates one left out. A warm start equilibrates the problem again when a cost
+// weight on H's diagonal has moved by more than kScaleDrift since ProxQP last did.
 class QpSolver {
  public:
   static constexpr int kRowChunk = 4;
   static constexpr double kInfeasibilityTolerance = 1e-12;  // ProxQP's eps_primal_inf and eps_dual_inf
   static constexpr double kScreenCosine = 0.999;
+  static constexpr double kScaleDrift = 10.0;      // a cost weight moved this much: equilibrate again
+  static constexpr double kDiagonalFloor = 1e-12;  // H's zero diagonal entries count as this
 
   QpSolver(double eps_abs = 1e-9, int max_iter = 200);
   ~QpSolver();

@@ -146,6 +146,8 @@ class QpProblem:
 
 ROW_CHUNK = 4  # inequality rows are padded to a multiple of this (see QpSolver)
 SCREEN_COSINE = 0.999  # a row this close in direction to a tighter one is left out (see screened_rows)
+SCALE_DRIFT = 10.0  # a cost weight moved this much since ProxQP equilibrated the problem: again (see QpSolver)
+DIAGONAL_FLOOR = 1e-12  # H's zero diagonal entries count as this there
 
 
 def screened_rows(C: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -191,6 +193,7 @@ class QpSolver:
         self.max_iter = max_iter
         self._qp = None
         self._dims = None
+        self._scaled = None  # H's diagonal (at least DIAGONAL_FLOOR) when ProxQP last equilibrated
 
     def solve(self, problem: QpProblem) -> np.ndarray | None:
         """The minimiser, or None when ProxQP does not report it solved.
@@ -231,7 +234,17 @@ class QpSolver:
             problem.upper,
         )
         if warm:
-            self._qp.update(*data)
+            # ProxQP equilibrates the problem (Ruiz) at the cold start and keeps that scaling on
+            # warm starts. The relaxation's weight sweeps 1e8 → Q_low over T_ρ (docs/method.md
+            # §5): with the scaling of the stiff start, a linear gaze term took thousands of
+            # iterations a period (up to 30 ms). So it scales again once a weight has moved by
+            # SCALE_DRIFT, every few periods of the sweep.
+            diagonal = np.maximum(np.diag(problem.H), DIAGONAL_FLOOR)
+            ratio = diagonal / self._scaled
+            refresh = bool((ratio > SCALE_DRIFT).any() or (ratio < 1 / SCALE_DRIFT).any())
+            if refresh:
+                self._scaled = diagonal
+            self._qp.update(*data, update_preconditioner=refresh)
             self._qp.solve()
             if self._solved():
                 return self._qp.results.x.copy()
@@ -249,6 +262,7 @@ class QpSolver:
         self._qp.settings.eps_dual_inf = INFEASIBILITY_TOLERANCE
         self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._qp.init(*data)
+        self._scaled = np.maximum(np.diag(problem.H), DIAGONAL_FLOOR)
         self._qp.solve()
         if not self._solved():
             self._dims = None

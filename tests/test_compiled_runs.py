@@ -37,7 +37,10 @@ METRICS = (
     "view_angle",
 )
 Q_TOLERANCE = 1e-8
-METRIC_TOLERANCE = 1e-9
+# The metrics are functions of q with slopes about 1 (the arm's reach is about 1 m): q's tolerance
+# is theirs. Two paths' ProxQP solves agree to its own tolerance, and a linear gaze term's q to
+# about 2e-9 in some periods.
+METRIC_TOLERANCE = Q_TOLERANCE
 # A plant run's contact summary, compared by assert_same_plant_result (forces within 1e-6 relative:
 # MuJoCo's contact forces of the two paths sum in their own orders).
 CONTACT_SUMMARY = ("max_contact_force", "contact_periods", "person_contacts", "contact_limit_exceeded")

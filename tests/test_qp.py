@@ -1,11 +1,13 @@
-"""The QP solver's row screening (docs/method.md §2): rows nearly parallel to a tighter one are
-left out, and put back when the solution violates them, in the Python reference and the core."""
+"""The QP solver (docs/method.md §2) in the Python reference and the core: rows nearly parallel to
+a tighter one are left out and put back when the solution violates them; the problem is scaled
+again as the cost weights sweep."""
 
 import numpy as np
 import pytest
 
-from solver import compiled
+from solver import compiled, runner, scenario
 from solver.qp import INFINITY, SCREEN_COSINE, QpProblem, QpSolver, screened_rows
+from solver.tune.search import apply_settings
 
 # ProxQP stops on its primal and dual residuals (1e-9) and leaves an active row's complementarity
 # looser: on these QPs its minimiser lies up to 5e-5 inside the binding plane.
@@ -64,3 +66,37 @@ def test_a_row_left_out_that_holds_leaves_the_minimiser_unchanged(backend):
     x = solve(backend, np.eye(2), -x0, C, u)
     np.testing.assert_allclose(x, projection(x0, C[0], u[0]), atol=ACCURACY)
     assert (C @ x - u).max() <= 1e-9
+
+
+# Two of a 1,000-trial tuning study of s4-gaze whose runs fell back to a lower rung in some periods
+# while the linear gaze term's slack carried the cost β itself and ProxQP kept the scaling of the
+# stiff start all along the relaxation's sweep (solver/terms/human.py, QpSolver._solve).
+STIFF_TO_SOFT = [
+    {
+        "manipulability.alpha": 95.56492296145994,
+        "human.beta": 802.3409692963318,
+        "human.approach": "linear",
+        "relaxation.t_rho": 2.4060271795493424,
+        "relaxation.q_low": 0.0012376817075959346,
+        "relaxation.e_max": 0.24017233397365198,
+    },
+    {
+        "manipulability.alpha": 5017.502852824769,
+        "human.beta": 4124.366059416146,
+        "human.approach": "linear",
+        "relaxation.t_rho": 2.1383867841751374,
+        "relaxation.q_low": 0.0012376817075959346,
+        "relaxation.e_max": 0.17748745516109887,
+    },
+]
+
+
+@pytest.mark.parametrize("backend", SOLVERS)
+@pytest.mark.parametrize("settings", STIFF_TO_SOFT, ids=["beta 802", "beta 4124"])
+def test_a_linear_gaze_term_through_the_relaxation_sweep_solves_every_period(backend, settings, monkeypatch):
+    if backend == "python":
+        monkeypatch.setenv("COBOT_BACKEND", "python")
+    data = apply_settings(scenario.read("s4-gaze").data, settings)
+    result = runner.run(scenario.validate(data))
+    assert result["summary"]["fallbacks"] == 0
+    assert result["summary"]["final_position_error"] < 1e-3

@@ -29,19 +29,21 @@ bool HumanAwareness::block(TermContext& context, const Period& period, QpBlock& 
     rows *= period.dt;
   };
   if (values.approach == Approach::linear) {
-    block.g(Column::gaze, values.beta);
+    // The column holds w = β δ_h, the cost in its own units (solver/terms/human.py says why).
+    block.g(Column::gaze, 1.0);
     fill(block.C(Column::qd));
-    block.C(Column::gaze, -1.0);
+    block.C(Column::gaze, -1.0 / values.beta);
     block.u()[0] = 0.0;
-    block.lower(Column::gaze, -gaze.distance);
+    block.lower(Column::gaze, -values.beta * gaze.distance);
+    block.upper(Column::gaze, values.beta * kSlackBound);
   } else {
     block.H(Column::gaze, values.beta);
     fill(block.A(Column::qd));
     block.A(Column::gaze, -1.0);
     block.b()[0] = -gaze.distance;
     block.lower(Column::gaze, 0.0);
+    block.upper(Column::gaze, kSlackBound);
   }
-  block.upper(Column::gaze, kSlackBound);
   return true;
 }
 

@@ -14,7 +14,8 @@ SLACK_BOUND = 1e3  # δ_h⁺ [m]: loose, the slack's cost keeps it small
 
 
 class HumanAwareness(Term):
-    """Linear: cost β δ_h, T ∇d_hᵀ qd − δ_h ≤ 0. Quadratic: cost ½ β δ_h², T ∇d_hᵀ qd − δ_h = −d_h."""
+    """Linear: cost β δ_h, T ∇d_hᵀ qd − δ_h ≤ 0 (in the column w = β δ_h). Quadratic: cost ½ β δ_h²,
+    T ∇d_hᵀ qd − δ_h = −d_h."""
 
     section = "human"
     doc = "Keep the end effector close to where the person looks, so they can see what it does."
@@ -55,20 +56,26 @@ class HumanAwareness(Term):
             return None
         v, dt = self.values, period.dt
         gaze = closest_gaze_point(state.p_ee, period.human.eye, period.human.gaze, v["model"], v["half_angle"])
-        row = {"qd": dt * (gaze.row @ state.J[:3])[None], "gaze": -1.0}
+        row = dt * (gaze.row @ state.J[:3])[None]
         info = {"gaze_point": gaze.point, "gaze_distance": gaze.distance}
         if v["approach"] == "linear":
+            # The column holds w = β δ_h, the cost in its own units: the same problem, but the
+            # column's dual residual is 1 − z/β where it was β − z (z the row's multiplier, β at
+            # the solution), so ProxQP's absolute tolerance (1e-9) is relative to β there. With
+            # the cost β on δ_h itself it took up to 3,600 iterations a period at β ≈ 4,000 and
+            # stopped early elsewhere (docs/method.md §7).
+            beta = v["beta"]
             return QpBlock(
-                g={"gaze": v["beta"]},
-                C=row,
+                g={"gaze": 1.0},
+                C={"qd": row, "gaze": -1.0 / beta},
                 u=np.zeros(1),
-                lower={"gaze": -gaze.distance},
-                upper={"gaze": SLACK_BOUND},
+                lower={"gaze": -beta * gaze.distance},
+                upper={"gaze": beta * SLACK_BOUND},
                 info=info,
             )
         return QpBlock(
             H={"gaze": v["beta"]},
-            A=row,
+            A={"qd": row, "gaze": -1.0},
             b=np.array([-gaze.distance]),
             lower={"gaze": 0.0},
             upper={"gaze": SLACK_BOUND},
