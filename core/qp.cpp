@@ -197,7 +197,8 @@ bool QpSolver::Impl::solve(QpProblem& problem, int count, Vector& z) {
   const int size = problem.size(), equalities = problem.equalities();
   const bool resume = warm && this->size == size && this->equalities == equalities && count <= capacity;
   const int rows_now = resume ? capacity : (count + kRowChunk - 1) / kRowChunk * kRowChunk;
-  if (C.rows() < rows_now || C.cols() != problem.H().cols()) C.resize(std::max<Eigen::Index>(rows_now, C.rows()), size);
+  if (C.rows() < rows_now || C.cols() < size)
+    C.resize(std::max<Eigen::Index>(rows_now, C.rows()), std::max<Eigen::Index>(size, C.cols()));
   grow(u, rows_now);
   grow(l, rows_now);
   auto C_in = C.topLeftCorner(rows_now, size);

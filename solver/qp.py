@@ -15,7 +15,7 @@ from proxsuite import proxqp
 
 INFINITY = 1e20  # what ProxQP takes as an absent bound
 INFEASIBILITY_TOLERANCE = 1e-12  # ProxQP's eps_primal_inf and eps_dual_inf
-DENSE_BACKEND = proxqp.dense.DenseBackend.PrimalDualLDLT  # see QpSolver.solve
+DENSE_BACKEND = proxqp.dense.DenseBackend.PrimalDualLDLT  # see QpSolver._solve
 
 
 class Layout:
