@@ -247,21 +247,26 @@ def test_state_outputs_match_the_python_kinematics():
         )
 
 
-def tolerance(values: dict, name: str, rung: int) -> float:
+def tolerance(values: dict, name: str, rung: int, conditioning: float) -> float:
     """How closely the compiled QP's array ``name`` follows Python's: 1e-9 relative, except where
     the Python oracle is itself finite differences of rounded values and is only as exact as that
     rounding divided by the step. There both paths difference the same formula, and the bound is
     that noise: the numeric ∇m, central differences (h = 1e-6) of m = √det(J Jᵀ), whose rounding
-    grows with the condition of J Jᵀ; H_m by central differences of the exact ∇m (2h = 2e-5),
-    scaled by α T² (up to 100 here); the papers' H_m, second differences of m over 4h² = 4e-10.
-    Largest deviations over 1000 random states: 3.1e-11, 2.4e-8, 6.3e-8 and 5.8e-5."""
+    grows with ``conditioning``, the condition number of J Jᵀ; H_m by central differences of the
+    exact ∇m (2h = 2e-5), scaled by α T² (up to 100 here); the papers' H_m, second differences of
+    m over 4h² = 4e-10. Largest deviations over 1000 random states: 3.1e-11, 2.4e-8, 6.3e-8 and
+    5.8e-5; near singularities, where the conditioning is 1e6 or more, they grow with it: the
+    numeric ∇m 2.0e-6 at 2.2e7 (m 1.5e-4), the papers' H_m 2.2e-3 at 1.8e6. Hence each bound,
+    or that share of the conditioning where larger."""
     manipulability = values["manipulability"]
     if rung >= 2 or manipulability["alpha"] == 0:  # the secondary objectives are off
         return 1e-9
     second_order = manipulability["approach"] == "linear" and manipulability["order"] == 2
     if manipulability["gradient"] == "numeric":
-        return 1e-3 if second_order and name == "H" else 1e-6 if name in ("g", "A") else 1e-9
-    return 1e-6 if second_order and name == "H" else 1e-9
+        if second_order and name == "H":
+            return max(1e-3, 1e-8 * conditioning)
+        return max(1e-6, 1e-11 * conditioning) if name in ("g", "A") else 1e-9
+    return max(1e-6, 1e-11 * conditioning) if second_order and name == "H" else 1e-9
 
 
 def arrays(problem) -> dict[str, np.ndarray]:
@@ -279,11 +284,14 @@ def assert_same_qp(situation) -> None:
     expected = python_problems(robot, values, q, carried, period)
     actual = compiled_problems(robot, values, q, carried, period)
     assert len(expected) in (1, RUNGS) and all(p is not None for p in actual)
+    J = KinematicState(robot, q).J[:6]
+    conditioning = np.linalg.cond(J @ J.T)
     for rung, python in expected.items():
         python, core = arrays({name: getattr(python, name) for name in ARRAYS}), arrays(actual[rung])
         for name in ARRAYS:
             deviation = relative_deviation(python[name], core[name])
-            assert deviation <= tolerance(values, name, rung), f"rung {rung}, {name}: {deviation:.3g}"
+            bound = tolerance(values, name, rung, conditioning)
+            assert deviation <= bound, f"rung {rung}, {name}: {deviation:.3g}"
 
 
 @pytest.mark.slow
