@@ -83,9 +83,9 @@ struct Workspace {
   KinematicState state;
   Matrix3x target_positions, target_rotations;        // (3, E), (3, 3E): r(t + T) of every end effector
   Matrix3x reference_positions, reference_rotations;  // r(t), likewise
-  Obstacles obstacles;                                // the period's obstacles as given
-  Obstacles scene;                                    // and the person's parts among them, swept (Controller::scene)
-  const Obstacles* given = nullptr;                   // this period's obstacles as its caller gave them
+  Obstacles obstacles;                                // the binding's copy of a single period's obstacles
+  Obstacles scene;                   // the given ones and the person's parts, swept (Controller::scene)
+  const Obstacles* given = nullptr;  // this period's obstacles as its caller gave them
   Human human;
   Vector lower, upper;  // the period's box on qd
   Vector qd, z;

@@ -5,17 +5,18 @@ namespace cobot {
 bool CollisionAvoidance::active(const Period& period) const { return values.enabled && period.obstacles->count > 0; }
 
 Rows CollisionAvoidance::prepare(TermContext& context, const Period& period) {
-  rows_ = 0;
-  if (!active(period)) return {};
+  if (!active(period)) {
+    pairs_.count = 0;  // no row this period (rows_from)
+    return {};
+  }
   const KinematicState& state = context.state;
   capsule_pairs(state.capsule_a, state.capsule_b, context.kinematics.robot().description().capsule_radii,
                 *period.obstacles, values.d_i, pairs_);
-  rows_ = pairs_.count;
   return {0, pairs_.count};
 }
 
 bool CollisionAvoidance::rows_from(int first) const {
-  for (int p = 0; p < rows_; ++p)
+  for (int p = 0; p < pairs_.count; ++p)
     if (pairs_.obstacle[p] >= first) return true;
   return false;
 }

@@ -42,7 +42,6 @@ class CollisionAvoidance : public Term {
  private:
   bool active(const Period& period) const;
   Pairs pairs_;
-  int rows_ = 0;
 };
 
 }  // namespace cobot
